@@ -1,0 +1,162 @@
+"""The closed loop. One tick: read state → model terms → controller → apply τ → step plant → integrate
+the reference.
+
+Other threads (the UI) never touch the loop's state directly: they `request` a controller, parameters, a
+goal, a push or a reset, and the loop applies the latest request at the start of its next tick.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers import (
+    Command, Goal, Params, ReferenceState, RobotModel, Terms, check_controller, make_controller, nominal_input,
+)  # fmt: skip
+from controllers.base import Controller
+
+from .scenarios import Scenario
+from .sim import ROBOT_XML, Sim
+
+MAX_JOINT_SPEED = 50.0  # rad/s: beyond this a run has blown up (DESIGN §6)
+MAX_TORQUE = 1e5  # N·m
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One control period. State, reference and command are those at the start of the tick."""
+
+    t: float  # simulated time at the start of the tick, s
+    q: np.ndarray
+    v: np.ndarray
+    tool_R: np.ndarray
+    tool_p: np.ndarray
+    reference: ReferenceState
+    goal: Goal
+    command: Command
+    diverged: bool  # the torque or the state after the tick is non-finite or absurd
+    terms_time_s: float  # wall time of RobotModel.terms
+    step_time_s: float  # wall time of terms + controller step
+
+
+@dataclass
+class _Requests:
+    controller: str | None = None
+    params: Params | None = None
+    goal: Goal | None = None
+    push: np.ndarray | None = None
+    reset: bool = False
+
+
+@dataclass
+class Session:
+    """The simulated arm under one of the controllers, tracking a reference toward a goal."""
+
+    scenario: Scenario
+    controller_name: str = "proposed"
+    params: Params = field(default_factory=Params)
+    control_rate: float = 1000.0  # Hz
+    sim_dt: float = 0.001  # largest plant step, s; the plant takes a whole number of steps per tick
+    goal: Goal | None = None  # None: the scenario's goal
+
+    def __post_init__(self) -> None:
+        check_controller(self.controller_name)
+        if not (math.isfinite(self.control_rate) and self.control_rate > 0):
+            raise ValueError(f"control rate must be a positive number of Hz, got {self.control_rate!r}")
+        if not (math.isfinite(self.sim_dt) and self.sim_dt > 0):
+            raise ValueError(f"sim step must be a positive number of seconds, got {self.sim_dt!r}")
+        self.dt = 1.0 / self.control_rate
+        self.substeps = max(1, round(self.dt / self.sim_dt))
+        self.robot = RobotModel.from_mjcf(ROBOT_XML)
+        self.sim = Sim(self.robot.joint_names, timestep=self.dt / self.substeps)
+        if self.goal is None:
+            self.goal = Goal.from_rpy(self.scenario.goal_rpy, self.scenario.goal_position)
+        self._controllers: dict[str, Controller] = {}
+        self._lock = threading.Lock()
+        self._requests = _Requests()
+        self.reset()
+
+    # -- hand-over from other threads -------------------------------------------------------------
+
+    def request(self, *, controller: str | None = None, params: Params | None = None, goal: Goal | None = None,
+                push: np.ndarray | None = None, reset: bool = False) -> None:  # fmt: skip
+        """Ask for changes that take effect at the start of the next tick (thread-safe)."""
+        if controller is not None:
+            check_controller(controller)
+        with self._lock:
+            r = self._requests
+            r.controller = controller or r.controller
+            r.params = params or r.params
+            r.goal = goal or r.goal
+            r.push = push if push is not None else r.push
+            r.reset = r.reset or reset
+
+    def _apply_requests(self) -> None:
+        with self._lock:
+            r, self._requests = self._requests, _Requests()
+        if r.controller is not None:
+            self.controller_name = r.controller
+        if r.params is not None:
+            self.params = r.params
+        if r.goal is not None:
+            self.goal = r.goal
+        if r.push is not None:
+            self.sim.set_push(r.push)
+        if r.reset:
+            self.reset()
+
+    # -- the loop ---------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Arm to q₀ at rest, reference at rest at the scenario's start pose; goal and controller kept."""
+        s = self.scenario
+        self.sim.reset(s.q0)
+        if s.reference_position is None:
+            pose = self.robot.tool_pose(s.q0)
+            self.reference = ReferenceState.at_rest(pose.rotation, pose.translation)
+        else:
+            self.reference = ReferenceState.at_rest(Goal.from_rpy(s.reference_rpy, s.reference_position).R,
+                                                    s.reference_position)  # fmt: skip
+        self.time = 0.0
+
+    def controller(self, name: str) -> Controller:
+        """The (cached) controller instance called `name`."""
+        if name not in self._controllers:
+            self._controllers[name] = make_controller(name, self.scenario.q0)
+        return self._controllers[name]
+
+    def terms(self) -> Terms:
+        q, v = self.sim.state()
+        return self.robot.terms(q, v)
+
+    def tick(self) -> Tick:
+        """Run one control period and report it."""
+        self._apply_requests()
+        q, v = self.sim.state()
+        start = time.perf_counter()
+        terms = self.robot.terms(q, v)
+        terms_done = time.perf_counter()
+        ref, goal, params = self.reference, self.goal, self.params
+        u_nom = nominal_input(ref, goal, params.kp_ref, params.kd_ref)
+        command = self.controller(self.controller_name).step(terms, ref, u_nom, params)
+        done = time.perf_counter()
+        tau = command.tau
+        diverged = not (np.all(np.isfinite(tau)) and np.max(np.abs(tau)) <= MAX_TORQUE)
+        if not diverged:
+            self.sim.set_torque(tau)
+            self.sim.step(self.substeps)
+            self.reference = ref.integrate(command.u_r, self.dt)
+            q_next, v_next = self.sim.state()
+            diverged = not (np.all(np.isfinite(q_next)) and np.all(np.isfinite(v_next))
+                            and np.max(np.abs(v_next)) <= MAX_JOINT_SPEED
+                            and np.all(np.isfinite(self.reference.xi)))  # fmt: skip
+        tick = Tick(
+            t=self.time, q=q, v=v, tool_R=terms.R, tool_p=terms.p, reference=ref, goal=goal, command=command,
+            diverged=diverged, terms_time_s=terms_done - start, step_time_s=done - start,
+        )  # fmt: skip
+        self.time += self.dt
+        return tick

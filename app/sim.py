@@ -1,0 +1,106 @@
+"""The MuJoCo world: load the scene, read and set the arm's state, apply torques and pushes, step.
+
+The only module besides telemetry-free tests that imports mujoco. Joint order is mapped to the
+controller's model by name (`joint_mapping`), never assumed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets" / "kinova_gen3"
+ROBOT_XML = ASSETS / "gen3.xml"
+SCENE_XML = ASSETS / "scene.xml"
+
+
+@dataclass(frozen=True, slots=True)
+class JointMapping:
+    """Where the model's joints live in MuJoCo: qpos, qvel/dof and actuator indices, model order."""
+
+    qpos: np.ndarray
+    dof: np.ndarray
+    actuator: np.ndarray
+
+
+def joint_mapping(model: mujoco.MjModel, joint_names: list[str]) -> JointMapping:
+    """Map joints named in the controller's order to MuJoCo indices; each must be a hinge driven by one
+    motor with gear 1 (so ctrl is torque)."""
+    qpos, dof, act = [], [], []
+    for name in joint_names:
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid < 0:
+            raise ValueError(f"MuJoCo model has no joint {name!r}")
+        if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_HINGE:
+            raise ValueError(f"joint {name!r} is not a hinge")
+        drivers = [a for a in range(model.nu) if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                   and model.actuator_trnid[a, 0] == jid]  # fmt: skip
+        if len(drivers) != 1 or model.actuator_gear[drivers[0], 0] != 1.0:
+            raise ValueError(f"joint {name!r} needs exactly one motor with gear 1")
+        qpos.append(model.jnt_qposadr[jid])
+        dof.append(model.jnt_dofadr[jid])
+        act.append(drivers[0])
+    return JointMapping(np.array(qpos), np.array(dof), np.array(act))
+
+
+class Sim:
+    """The simulated plant. Time in s, torques N·m, forces N."""
+
+    def __init__(self, joint_names: list[str], scene: Path = SCENE_XML, timestep: float | None = None,
+                 tool_site: str = "tool") -> None:  # fmt: skip
+        self.model = mujoco.MjModel.from_xml_path(str(scene))
+        if timestep is not None:
+            self.model.opt.timestep = timestep
+        self.data = mujoco.MjData(self.model)
+        self.map = joint_mapping(self.model, joint_names)
+        self._site = self.model.site(tool_site).id
+        self._tool_body = int(self.model.site_bodyid[self._site])
+        self._push = np.zeros(3)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
+        """Set the arm to (q, v) at t = 0 with no torque and no push."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self.map.qpos] = q
+        self.data.qvel[self.map.dof] = 0.0 if v is None else v
+        self._push[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) in the controller's joint order (copies)."""
+        return self.data.qpos[self.map.qpos].copy(), self.data.qvel[self.map.dof].copy()
+
+    def set_torque(self, tau: np.ndarray) -> None:
+        self.data.ctrl[self.map.actuator] = tau
+
+    def set_push(self, force: np.ndarray) -> None:
+        """A world-frame force (N) acting at the tool point until changed; zero to release."""
+        self._push[:] = force
+
+    def step(self, n: int = 1) -> None:
+        """Advance n plant steps with the current torque and push."""
+        for _ in range(n):
+            self._apply_push()
+            mujoco.mj_step(self.model, self.data)
+
+    def tool_position(self) -> np.ndarray:
+        return self.data.site_xpos[self._site].copy()
+
+    def tool_rotation(self) -> np.ndarray:
+        return self.data.site_xmat[self._site].reshape(3, 3).copy()
+
+    def _apply_push(self) -> None:
+        # xfrc_applied is a wrench at the body's centre of mass: move the force from the tool point there.
+        lever = self.data.site_xpos[self._site] - self.data.xipos[self._tool_body]
+        self.data.xfrc_applied[self._tool_body, :3] = self._push
+        self.data.xfrc_applied[self._tool_body, 3:] = np.cross(lever, self._push)

@@ -1,0 +1,117 @@
+"""The controller interface: one method, `step(terms, reference, u_nom, params) -> Command`.
+
+A controller decides the joint torque τ and the input u_r fed to the reference system. Everything the
+loop, the UI and telemetry need is in the immutable `Command` it returns; they never look inside a
+controller. Subclasses implement `_control`, which returns the torque, the joint acceleration it produces
+under the model, u_r and, for QP controllers, the solver outcome; `step` adds the diagnostics and turns a
+failed QP into the documented fallback torque.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+
+from .barrier import BarrierRow, manipulability_row
+from .params import Params
+from .passivity import TaskError, VdotRow, task_error, vdot_row
+from .qp import QpSolution
+from .reference import ReferenceState
+from .robot import Terms
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """What one controller step decided, and why. Torques N·m, V in J, V̇ in W, times in s."""
+
+    controller: str
+    tau: np.ndarray  # (nv,) joint torque
+    u_r: np.ndarray  # (6,) input to the reference system, [m/s²; rad/s²]
+    qdd: np.ndarray  # (nv,) joint acceleration τ produces under the model
+    fallback: bool  # the QP failed and τ is the fallback torque
+    qp_status: str  # piqp's status ("solved", "max_iter_reached", ...), or "none" for closed-form laws
+    V: float  # storage function
+    Vdot: float  # its model-predicted derivative at this τ and u_r
+    mu: float  # manipulability
+    h: float  # barrier value μ − ε
+    cbf_active: bool  # the ECBF row binds at the solution
+    passivity_active: bool  # the V̇ ≤ 0 row binds at the solution
+    solve_time_s: float  # QP build + solve time (0 for closed-form laws)
+
+
+class Decision(NamedTuple):
+    """What `_control` returns. `qp` is None for closed-form controllers."""
+
+    tau: np.ndarray
+    qdd: np.ndarray
+    u_r: np.ndarray
+    qp: QpSolution | None
+    cbf_active: bool = False
+    passivity_active: bool = False
+
+
+class Controller(ABC):
+    """Task-space torque controller for the arm tracking the reference system."""
+
+    name: ClassVar[str]
+
+    def step(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Command:
+        """Decide τ and u_r at this tick. Never raises on a solver failure: it falls back (see `fallback`)."""
+        err = task_error(terms, reference, params)
+        barrier = manipulability_row(terms, params)
+        vrow = vdot_row(terms, err)
+        decision = self._control(terms, err, vrow, barrier, u_nom, params)
+        failed = decision.qp is not None and not decision.qp.solved
+        if failed or not np.all(np.isfinite(decision.tau)):
+            decision = fallback(terms, u_nom, params, decision.qp)
+        qp = decision.qp
+        return Command(
+            controller=self.name,
+            tau=decision.tau,
+            u_r=decision.u_r,
+            qdd=decision.qdd,
+            fallback=failed,
+            qp_status=qp.status if qp is not None else "none",
+            V=err.V,
+            Vdot=vrow(decision.qdd, decision.u_r),
+            mu=terms.mu,
+            h=barrier.h,
+            cbf_active=decision.cbf_active,
+            passivity_active=decision.passivity_active,
+            solve_time_s=qp.solve_time_s if qp is not None else 0.0,
+        )
+
+    @abstractmethod
+    def _control(
+        self,
+        terms: Terms,
+        err: TaskError,
+        vrow: VdotRow,
+        barrier: BarrierRow,
+        u_nom: np.ndarray,
+        params: Params,
+    ) -> Decision:
+        """τ, the q̈ it produces, u_r, and the QP outcome if any."""
+
+
+def fallback(terms: Terms, u_nom: np.ndarray, params: Params, qp: QpSolution | None) -> Decision:
+    """Safe torque when a QP fails: gravity compensation plus joint damping, τ = g − d v.
+
+    The reference keeps its nominal input. No task-space guarantee holds on such a step; the Command
+    reports `fallback=True` and the run counts it.
+    """
+    tau = terms.g - params.d_fallback * terms.v
+    return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=np.array(u_nom, dtype=float), qp=qp)
+
+
+def inverse_dynamics(terms: Terms, qdd: np.ndarray) -> np.ndarray:
+    """τ = M q̈ + C v + g."""
+    return terms.M @ qdd + terms.C @ terms.v + terms.g
+
+
+def forward_dynamics(terms: Terms, tau: np.ndarray) -> np.ndarray:
+    """q̈ = M⁻¹ (τ − C v − g)."""
+    return terms.solve_M(tau - terms.C @ terms.v - terms.g)

@@ -1,0 +1,68 @@
+"""Validated controller parameters: one frozen dataclass, defaults from the paper's code (DESIGN §4–5).
+
+The CLI flags and the UI sliders are validated by the same `Params.__post_init__`, so an invalid value
+raises `ParamError` naming the field, wherever it comes from.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+CONTROLLER_NAMES = ("unconstrained", "damped_ls", "standard_qp", "proposed")
+
+
+class ParamError(ValueError):
+    """A parameter is out of its domain; `field` names it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+@dataclass(frozen=True, slots=True)
+class Params:
+    """Gains, barrier and QP weights. Units: task stiffness N/m (linear), N·m (k_R), damping N·s/m."""
+
+    epsilon: float = 0.03  # manipulability bound μ ≥ ε (unitless)
+    w1: float = 1.0  # weight of ‖u_r − u_nom‖² (proposed)
+    w2: float = 10.0  # weight of the task-force residual ‖r‖²
+    w_q: float = 1e-3  # weight of the joint regulariser ‖q̈ + K_q v‖²
+    K_q: float = 10.0  # joint damping rate in the regulariser, 1/s
+    kp_lin: float = 50.0  # K_p = kp_lin I₃, N/m
+    k_R: float = 0.5  # rotational storage gain, N·m (small-angle stiffness 2 k_R)
+    kd_lin: float = 20.0  # K_D linear, N·s/m
+    kd_ang: float = 0.5  # K_D angular, N·m·s/rad
+    kp_ref: float = 2.0  # reference PD stiffness K_P^ref, 1/s²
+    kd_ref: float = 2.0  # reference PD damping K_D^ref, 1/s
+    alpha1: float = 100.0  # ECBF gain on h, 1/s²
+    alpha2: float = 20.0  # ECBF gain on ḣ, 1/s
+    delta: float = 1e-3  # damping of the damped least-squares inverse
+    d_null: float = 1.0  # null-space joint damping, N·m·s/rad
+    k_posture: float = 10.0  # damped_ls null-space posture stiffness toward q₀, 1/s²
+    d_fallback: float = 5.0  # joint damping of the fallback torque, N·m·s/rad
+    vdot_row_min_speed: float = 1e-9  # below this ‖x̃̇‖ the V̇ ≤ 0 row is dropped (it is 0 ≤ 0)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParamError(f.name, f"must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ParamError(f.name, f"must be finite, got {value!r}")
+            if value < 0:
+                raise ParamError(f.name, f"must be non-negative, got {value!r}")
+        for name in ("epsilon", "w1", "w2", "kp_lin", "k_R", "kd_lin", "kd_ang", "delta"):
+            if getattr(self, name) <= 0:
+                raise ParamError(name, f"must be positive, got {getattr(self, name)!r}")
+
+    def with_(self, **changes: float) -> Params:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+
+def check_controller(name: str) -> str:
+    """`name` if it is a known controller, else ParamError."""
+    if name not in CONTROLLER_NAMES:
+        raise ParamError("controller", f"unknown controller {name!r}; choose one of {', '.join(CONTROLLER_NAMES)}")
+    return name

@@ -1,0 +1,42 @@
+"""The standard constrained QP (paper eq. 11): the reference input is fixed to u_nom.
+
+    min_q̈  w₂ ‖r(q̈, u_nom)‖² + w_q ‖q̈ + K_q v‖²   s.t.  J_μ q̈ ≥ −J̇_μ v − α₁ h − α₂ ḣ
+
+μ ≥ ε is enforced, but with u_r fixed the residual cannot be zero once the barrier binds, so V̇ > 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .barrier import BarrierRow
+from .base import Controller, Decision, inverse_dynamics
+from .params import Params
+from .passivity import TaskError, VdotRow, residual
+from .qp import Constraint, Objective, QpSolver, least_squares
+from .robot import Terms
+
+
+class StandardQP(Controller):
+    name = "standard_qp"
+
+    def __init__(self, solver: QpSolver | None = None) -> None:
+        self.solver = solver or QpSolver()
+
+    def _control(
+        self, terms: Terms, err: TaskError, vrow: VdotRow, barrier: BarrierRow, u_nom: np.ndarray, params: Params
+    ) -> Decision:
+        res = residual(terms, err, params)
+        task = least_squares(res.A_qdd, res.A_ur @ u_nom + res.r0, params.w2)
+        joint = least_squares(np.eye(terms.J.shape[1]), params.K_q * terms.v, params.w_q)
+        cbf = Constraint(G=-barrier.a[None, :], h=np.array([-barrier.b]))
+        qp = self.solver.solve(Objective(task.P + joint.P, task.c + joint.c), [cbf])
+        u_r = np.array(u_nom, dtype=float)
+        if not qp.solved:
+            return Decision(tau=terms.g, qdd=np.zeros_like(terms.v), u_r=u_r, qp=qp)
+        return Decision(
+            tau=inverse_dynamics(terms, qp.x), qdd=qp.x, u_r=u_r, qp=qp, cbf_active=bool(qp.duals[0] > _ACTIVE)
+        )
+
+
+_ACTIVE = 1e-8  # a multiplier above this marks a binding row
