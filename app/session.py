@@ -48,7 +48,7 @@ class _Requests:
     controller: str | None = None
     params: Params | None = None
     goal: Goal | None = None
-    push: np.ndarray | None = None
+    push: tuple[np.ndarray, float] | None = None
     reset: bool = False
 
 
@@ -83,8 +83,11 @@ class Session:
     # -- hand-over from other threads -------------------------------------------------------------
 
     def request(self, *, controller: str | None = None, params: Params | None = None, goal: Goal | None = None,
-                push: np.ndarray | None = None, reset: bool = False) -> None:  # fmt: skip
-        """Ask for changes that take effect at the start of the next tick (thread-safe)."""
+                push: np.ndarray | None = None, push_duration: float = 0.2, reset: bool = False) -> None:  # fmt: skip
+        """Ask for changes that take effect at the start of the next tick (thread-safe).
+
+        `push` is a world-frame force (N) on the tool point, held for `push_duration` s of simulated time.
+        """
         if controller is not None:
             check_controller(controller)
         with self._lock:
@@ -92,7 +95,8 @@ class Session:
             r.controller = controller or r.controller
             r.params = params or r.params
             r.goal = goal or r.goal
-            r.push = push if push is not None else r.push
+            if push is not None:
+                r.push = (np.array(push, dtype=float), float(push_duration))
             r.reset = r.reset or reset
 
     def _apply_requests(self) -> None:
@@ -104,10 +108,15 @@ class Session:
             self.params = r.params
         if r.goal is not None:
             self.goal = r.goal
-        if r.push is not None:
-            self.sim.set_push(r.push)
         if r.reset:
             self.reset()
+        if r.push is not None:
+            force, duration = r.push
+            self.sim.set_push(force)
+            self._push_ends_at = self.time + duration
+        if self.time >= self._push_ends_at:
+            self.sim.set_push(np.zeros(3))
+            self._push_ends_at = math.inf
 
     # -- the loop ---------------------------------------------------------------------------------
 
@@ -122,6 +131,7 @@ class Session:
             self.reference = ReferenceState.at_rest(Goal.from_rpy(s.reference_rpy, s.reference_position).R,
                                                     s.reference_position)  # fmt: skip
         self.time = 0.0
+        self._push_ends_at = math.inf
 
     def controller(self, name: str) -> Controller:
         """The (cached) controller instance called `name`."""

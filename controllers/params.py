@@ -50,15 +50,17 @@ class Params:
                 raise ParamError(f.name, f"must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise ParamError(f.name, f"must be finite, got {value!r}")
+            if f.name in _POSITIVE and value <= 0:
+                raise ParamError(f.name, f"must be positive, got {value!r}")
             if value < 0:
                 raise ParamError(f.name, f"must be non-negative, got {value!r}")
-        for name in ("epsilon", "w1", "w2", "kp_lin", "k_R", "kd_lin", "kd_ang", "delta"):
-            if getattr(self, name) <= 0:
-                raise ParamError(name, f"must be positive, got {getattr(self, name)!r}")
 
     def with_(self, **changes: float) -> Params:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
+
+
+_POSITIVE = frozenset({"epsilon", "w1", "w2", "kp_lin", "k_R", "kd_lin", "kd_ang", "delta"})
 
 
 def check_controller(name: str) -> str:

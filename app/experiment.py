@@ -1,0 +1,120 @@
+"""A headless closed-loop run and its summary (DESIGN §7): what `passivity-cbf run` does."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .session import Session, Tick
+
+VDOT_TOLERANCE = 1e-6  # V̇ above this counts as a passivity violation, W
+
+
+@dataclass
+class RunStats:
+    """Streaming statistics of a run, one `add` per tick."""
+
+    steps: int = 0
+    min_mu: float = math.inf
+    steps_mu_below_eps: int = 0
+    max_vdot: float = -math.inf
+    steps_vdot_positive: int = 0
+    max_v_increase: float = -math.inf
+    v_start: float = math.nan
+    v_last: float = math.nan
+    qp_failures: int = 0
+    fallback_steps: int = 0
+    max_abs_tau: float = 0.0
+    step_times_s: list[float] = field(default_factory=list)
+
+    def add(self, tick: Tick, epsilon: float) -> None:
+        c = tick.command
+        if self.steps == 0:
+            self.v_start = c.V
+        else:
+            self.max_v_increase = max(self.max_v_increase, c.V - self.v_last)
+        self.v_last = c.V
+        self.steps += 1
+        self.min_mu = min(self.min_mu, c.mu)
+        self.steps_mu_below_eps += c.mu < epsilon
+        self.max_vdot = max(self.max_vdot, c.Vdot)
+        self.steps_vdot_positive += c.Vdot > VDOT_TOLERANCE
+        failed = c.qp_status not in ("solved", "none")
+        self.qp_failures += failed
+        self.fallback_steps += c.fallback
+        self.max_abs_tau = max(self.max_abs_tau, float(np.max(np.abs(c.tau))))
+        self.step_times_s.append(tick.step_time_s)
+
+
+def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall_s: float) -> dict:
+    """The run summary: every DESIGN §7 field, JSON-safe (non-finite numbers become null)."""
+    us = np.asarray(stats.step_times_s) * 1e6 if stats.step_times_s else np.full(1, np.nan)
+    tool_p = session.sim.tool_position()
+    summary = {
+        "controller": session.controller_name,
+        "scenario": session.scenario.name,
+        "duration_s": stats.steps * session.dt,
+        "control_rate_hz": session.control_rate,
+        "steps": stats.steps,
+        "epsilon": session.params.epsilon,
+        "min_mu": stats.min_mu,
+        "steps_mu_below_eps": stats.steps_mu_below_eps,
+        "max_vdot": stats.max_vdot,
+        "steps_vdot_positive": stats.steps_vdot_positive,
+        "max_v_increase": stats.max_v_increase if stats.steps > 1 else 0.0,
+        "v_start": stats.v_start,
+        "v_end": stats.v_last,
+        "qp_failures": stats.qp_failures,
+        "fallback_steps": stats.fallback_steps,
+        "max_abs_tau": stats.max_abs_tau,
+        "final_goal_position_error_m": float(np.linalg.norm(tool_p - session.goal.p)),
+        "final_reference_position_error_m": float(np.linalg.norm(tool_p - session.reference.p)),
+        "diverged": diverged_at is not None,
+        "diverged_at_s": diverged_at,
+        "step_time_us": {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "max": float(us.max())},
+        "goal_position_m": session.goal.p.tolist(),
+        "params": {name: getattr(session.params, name) for name in session.params.__dataclass_fields__},
+        "wall_time_s": wall_s,
+    }
+    return _json_safe(summary)
+
+
+def _json_safe(value):
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def run(session: Session, duration_s: float, on_tick: Callable[[Tick], None] | None = None,
+        on_progress: Callable[[float, float], None] | None = None) -> dict:  # fmt: skip
+    """Run the session for `duration_s` of simulated time (or until it diverges) and summarise it.
+
+    `on_tick` sees every tick (telemetry); `on_progress(simulated_s, wall_s)` is called about once a second.
+    """
+    stats = RunStats()
+    n_steps = max(1, round(duration_s * session.control_rate))
+    start = last_report = time.perf_counter()
+    diverged_at = None
+    for _ in range(n_steps):
+        tick = session.tick()
+        stats.add(tick, session.params.epsilon)
+        if on_tick is not None:
+            on_tick(tick)
+        if tick.diverged:
+            diverged_at = tick.t
+            break
+        now = time.perf_counter()
+        if on_progress is not None and now - last_report >= 1.0:
+            on_progress(session.time, now - start)
+            last_report = now
+    return summarize(session, stats, diverged_at, time.perf_counter() - start)
