@@ -1,0 +1,98 @@
+"""`passivity-cbf run` through the real command line: bad input, divergence, summaries, recordings."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+
+def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=timeout,
+                          cwd=Path(__file__).resolve().parent.parent)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "args, option",
+    [
+        (["--controller", "pid"], "--controller"),
+        (["--scenario", "moon"], "--scenario"),
+        (["--epsilon", "0"], "--epsilon"),
+        (["--epsilon", "-0.1"], "--epsilon"),
+        (["--epsilon", "nan"], "--epsilon"),
+        (["--w1", "-1"], "--w1"),
+        (["--w2", "inf"], "--w2"),
+        (["--goal", "0.2", "nan", "0.5"], "--goal"),
+        (["--goal-rpy", "0", "0"], "--goal-rpy"),
+        (["--duration", "0"], "--duration"),
+        (["--duration", "-3"], "--duration"),
+        (["--control-rate", "0"], "--control-rate"),
+        (["--summary", "/nonexistent-dir/summary.json"], "--summary"),
+        (["--record", "/nonexistent-dir/run.rrd"], "--record"),
+        (["--summary", "/tmp"], "--summary"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(args: list[str], option: str) -> None:
+    result = cli("run", "--duration", "0.01", *args) if "--duration" not in args else cli("run", *args)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert option in lines[0] and "Traceback" not in result.stderr
+
+
+def test_diverging_run_writes_its_summary_and_exits_0(tmp_path: Path) -> None:
+    summary, record = tmp_path / "s.json", tmp_path / "r.rrd"
+    result = cli("run", "--controller", "unconstrained", "--duration", "2", "--summary", str(summary),
+                 "--record", str(record))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    s = json.loads(summary.read_text())
+    assert s["diverged"] is True and 0.3 < s["diverged_at_s"] < 2.0
+    assert "DIVERGED" in result.stdout
+    assert scalar_series(record)["plots/mu"].size == s["steps"]
+
+
+def test_summary_has_every_contract_field(tmp_path: Path) -> None:
+    summary = tmp_path / "s.json"
+    result = cli("run", "--scenario", "reachable", "--duration", "0.2", "--goal", "0.3", "0.4", "0.35",
+                 "--goal-rpy", "3.14159", "0", "1.5708", "--epsilon", "0.02", "--summary", str(summary))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    s = json.loads(summary.read_text())
+    fields = ("controller scenario duration_s control_rate_hz steps epsilon min_mu steps_mu_below_eps max_vdot "
+              "steps_vdot_positive max_v_increase v_start v_end qp_failures fallback_steps max_abs_tau "
+              "final_goal_position_error_m final_reference_position_error_m diverged diverged_at_s").split()  # fmt: skip
+    assert set(fields) <= set(s)
+    assert set(s["step_time_us"]) == {"median", "p99", "max"}
+    assert s["controller"] == "proposed" and s["scenario"] == "reachable" and s["steps"] == 200
+    assert s["epsilon"] == 0.02 and s["goal_position_m"] == [0.3, 0.4, 0.35]
+    assert s["diverged"] is False and s["diverged_at_s"] is None
+    assert "proposed on reachable" in result.stdout
+
+
+def scalar_series(path: Path) -> dict[str, np.ndarray]:
+    """Every scalar series in an .rrd, by entity path, read back with rerun's own reader."""
+    series: dict[str, list] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" in batch.schema.names and "sim_time" in batch.schema.names:
+            values = batch.column("Scalars:scalars").to_pylist()
+            series.setdefault(chunk.entity_path.lstrip("/"), []).extend(values)
+    return {k: np.array(v, dtype=float) for k, v in series.items()}
+
+
+def test_recording_has_one_sample_per_step(tmp_path: Path) -> None:
+    record = tmp_path / "run.rrd"
+    result = cli("run", "--duration", "0.5", "--record", str(record), "--quiet")
+    assert result.returncode == 0, result.stderr
+    series = scalar_series(record)
+    for path in ("plots/V", "plots/Vdot", "plots/mu", "plots/epsilon"):
+        assert series[path].shape == (500, 1)
+    assert series["plots/tau"].shape == (500, 7)
+    mu = series["plots/mu"][:, 0]
+    assert mu.min() >= 0.03 * 0.98 and mu[0] == pytest.approx(0.0391, abs=1e-4)
+    assert np.all(series["plots/epsilon"] == 0.03)
+    assert series["plots/V"][0, 0] == pytest.approx(0.0389, abs=1e-4) and series["plots/V"][-1, 0] < 0.0389

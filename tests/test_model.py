@@ -1,0 +1,89 @@
+"""RobotModel against MuJoCo (an independent implementation of the same MJCF) and finite differences."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from app.sim import Sim, joint_mapping
+from controllers import RobotModel
+
+from .conftest import random_states
+
+STATES = random_states(20, seed=1)
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-12))
+
+
+def mujoco_quantities(sim: Sim, q: np.ndarray, v: np.ndarray):
+    """M, C v + g, J (6×7, [jacp; jacr]) and the tool pose from MuJoCo, in the model's joint order."""
+    m, d, mp = sim.model, sim.data, sim.map
+    sim.reset(q, v)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, jacr, m.site("tool").id)
+    J = np.vstack([jacp, jacr])[:, mp.dof]
+    return M[np.ix_(mp.dof, mp.dof)], d.qfrc_bias[mp.dof].copy(), J, sim.tool_position(), sim.tool_rotation()
+
+
+@pytest.mark.parametrize("q, v", STATES)
+def test_terms_match_mujoco(robot: RobotModel, sim: Sim, q: np.ndarray, v: np.ndarray) -> None:
+    t = robot.terms(q, v)
+    M, bias, J, p, R = mujoco_quantities(sim, q, v)
+    assert rel_err(t.M, M) <= 1e-8
+    assert rel_err(t.C @ v + t.g, bias) <= 1e-8
+    assert rel_err(t.J, J) <= 1e-8
+    assert np.allclose(t.p, p, atol=1e-12) and np.allclose(t.R, R, atol=1e-12)
+
+
+def test_joint_mapping_is_by_name(robot: RobotModel, sim: Sim) -> None:
+    mp = joint_mapping(sim.model, robot.joint_names)
+    names = [sim.model.joint(int(np.flatnonzero(sim.model.jnt_qposadr == a)[0])).name for a in mp.qpos]
+    assert names == robot.joint_names
+    with pytest.raises(ValueError, match="no joint"):
+        joint_mapping(sim.model, ["joint_1", "elbow"])
+
+
+def test_coriolis_is_christoffel(robot: RobotModel) -> None:
+    """Ṁ − 2C is skew-symmetric, with Ṁ by a central difference along v."""
+    for q, v in STATES[:5]:
+        h = 1e-6
+        Mdot = (robot.terms(q + h * v, v).M - robot.terms(q - h * v, v).M) / (2 * h)
+        S = Mdot - 2 * robot.terms(q, v).C
+        assert np.abs(S + S.T).max() <= 1e-6 * np.abs(Mdot).max()
+
+
+def test_jacobian_rate_and_manipulability_derivatives(robot: RobotModel) -> None:
+    """J̇ v, J_μ and J̇_μ against finite differences of J, μ and J_μ."""
+    h = 1e-6
+    for q, v in STATES[:8]:
+        t = robot.terms(q, v)
+        J_fd = (robot.terms(q + h * v, v).J - robot.terms(q - h * v, v).J) / (2 * h)
+        assert rel_err(t.Jdot_v, J_fd @ v) <= 1e-6
+        assert rel_err(t.Jdot, J_fd) <= 1e-6
+        grad_fd = np.array([(robot.manipulability(q + h * e) - robot.manipulability(q - h * e)) / (2 * h)
+                            for e in np.eye(7)])  # fmt: skip
+        assert rel_err(t.J_mu, grad_fd) <= 1e-6
+        assert t.mu == pytest.approx(robot.manipulability(q), rel=1e-12)
+        h2 = 1e-5
+        Jmu_fd = (robot.terms(q + h2 * v, v).J_mu - robot.terms(q - h2 * v, v).J_mu) / (2 * h2)
+        assert rel_err(t.Jdot_mu, Jmu_fd) <= 1e-5
+
+
+def test_task_space_inertia_identities(robot: RobotModel) -> None:
+    q, v = STATES[0]
+    t = robot.terms(q, v)
+    assert np.allclose(t.Lambda @ t.Lambda_inv, np.eye(6), atol=1e-8)
+    assert np.allclose(t.J @ t.Jbar, np.eye(6), atol=1e-8)
+    assert np.allclose(t.Q, t.J @ np.linalg.solve(t.M, t.C) - t.Jdot, atol=1e-8)
+
+
+def test_model_errors(tmp_path) -> None:
+    from controllers import ModelError
+
+    with pytest.raises(ModelError, match="no MJCF"):
+        RobotModel.from_mjcf(tmp_path / "missing.xml")
