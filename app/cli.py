@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--controller", choices=CONTROLLER_NAMES, default="proposed")
     serve.add_argument("--recordings-dir", type=Path, default=Path("recordings"))
     serve.add_argument("--control-rate", type=_finite, default=1000.0, help="control rate, Hz (default 1000)")
+    serve.add_argument("--live-every", type=int, default=2, choices=range(1, 101), metavar="N",
+                       help="stream every Nth tick live to Rerun (default 2; recordings keep every tick)")
 
     bench = sub.add_parser("bench", help="time the controllers against the floor of their pinocchio and piqp calls")
     bench.add_argument("--states", type=int, default=400, help="states replayed along the paper trajectory")

@@ -1,7 +1,10 @@
-"""Rerun: the blueprint, batched scalar logging of ticks, and `.rrd` recordings.
+"""Rerun: the blueprint, batched scalar logging of ticks, `.rrd` recordings and the live stream.
 
 Every rerun call of the project lives here (the API moves between releases). Scalars are buffered and
 sent with `send_columns` in blocks, which costs a few µs per tick instead of ~40 µs per `rr.log` call.
+The web app's live stream goes to a `rerun --serve-web` subprocess (`RerunServer`, bound to one host;
+the SDK's in-process servers bind 0.0.0.0 and cannot be stopped); a recording made while streaming is a
+second, in-memory `RecordingStream` (`LiveTelemetry`), so the live stream never changes sinks.
 Entity paths are a contract shared by `run --record` and the web app: `plots/V`, `plots/Vdot`, `plots/mu`,
 `plots/epsilon`; also `plots/tau` (7 joints), `timing/step_us`, `timing/solve_us`, `pose/tool`,
 `pose/reference`, `pose/goal` (positions, m) and `events/log` (controller switches, resets, notices).
@@ -9,12 +12,21 @@ Entity paths are a contract shared by `run --record` and the web app: `plots/V`,
 
 from __future__ import annotations
 
+import collections
+import socket
+import subprocess
+import tempfile
+import threading
+import time
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_cli
 
+from .live_loop import Event
 from .session import Tick
 
 APP_ID = "passivity_cbf"
@@ -97,13 +109,16 @@ class TickBuffer:
     def __len__(self) -> int:
         return len(self._t)
 
-    def add(self, tick: Tick, epsilon: float) -> bool:
-        """Buffer one tick (or skip it when decimating); True when a block is full."""
+    def add(self, tick: Tick, epsilon: float, t: float | None = None) -> bool:
+        """Buffer one tick (or skip it when decimating); True when a block is full.
+
+        `t` overrides the tick's simulated time on the timeline (the web app's clock runs on across resets).
+        """
         self._count += 1
         if (self._count - 1) % self.every:
             return False
         c, rows = tick.command, self._rows
-        self._t.append(tick.t)
+        self._t.append(tick.t if t is None else t)
         rows["plots/V"].append(c.V)
         rows["plots/Vdot"].append(c.Vdot)
         rows["plots/mu"].append(c.mu)
@@ -132,3 +147,169 @@ class TickBuffer:
         self._t.clear()
         for rows in self._rows.values():
             rows.clear()
+
+
+
+def live_recording(url: str) -> rr.RecordingStream:
+    """A recording stream that streams to a gRPC proxy at `url` (`rerun+http://HOST:PORT/proxy`)."""
+    rec = rr.RecordingStream(APP_ID)
+    rec.connect_grpc(url, default_blueprint=blueprint())
+    _log_styles(rec)
+    return rec
+
+
+def _connect_host(host: str) -> str:
+    """The address a local client uses to reach a server bound to `host`."""
+    return "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+
+
+def port_in_use(host: str, port: int) -> bool:
+    """Whether something accepts TCP connections on (host, port)."""
+    with socket.socket() as sock:
+        sock.settimeout(0.2)
+        return sock.connect_ex((_connect_host(host), port)) == 0
+
+
+class RerunServer:
+    """A `rerun --serve-web` subprocess: the gRPC proxy the SDK streams to and the bundled web viewer,
+    both bound to `host`. `start` waits until both ports accept connections."""
+
+    def __init__(self, host: str, grpc_port: int, web_port: int, memory_limit: str = "25%") -> None:
+        self.host, self.grpc_port, self.web_port = host, grpc_port, web_port
+        self.memory_limit = memory_limit
+        self._proc: subprocess.Popen | None = None
+        self._log = tempfile.TemporaryFile()  # not a pipe: a full pipe would block the viewer
+
+    @property
+    def grpc_url(self) -> str:
+        return f"rerun+http://{_connect_host(self.host)}:{self.grpc_port}/proxy"
+
+    def viewer_url(self, public_host: str | None = None) -> str:
+        """The web viewer opened directly on the live stream, as a browser on `public_host` reaches it."""
+        host = public_host or _connect_host(self.host)
+        stream = f"rerun+http://{host}:{self.grpc_port}/proxy"
+        return f"http://{host}:{self.web_port}/?url={quote(stream, safe='')}&renderer=webgl"
+
+    def start(self, timeout: float = 15.0) -> None:
+        """Start the subprocess; RuntimeError naming the port if one is taken or it does not come up."""
+        ports = (self.grpc_port, self.web_port)
+        for port in ports:
+            if port_in_use(self.host, port):
+                raise RuntimeError(f"rerun: port {port} on {self.host} is already in use")
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        cmd = [str(binary), "--serve-web", "--bind", self.host, "--port", str(self.grpc_port),
+               "--web-viewer-port", str(self.web_port), "--server-memory-limit", self.memory_limit]  # fmt: skip
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                      start_new_session=True)  # fmt: skip
+        deadline = time.monotonic() + timeout
+        while not all(port_in_use(self.host, p) for p in ports):
+            if self._proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"rerun --serve-web did not start: {self._log_tail()}")
+            time.sleep(0.05)
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Terminate the subprocess (SIGTERM, then SIGKILL after `timeout` s)."""
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+    def _log_tail(self) -> str:
+        self._log.seek(0)
+        lines = self._log.read().decode(errors="replace").strip().splitlines()
+        return lines[-1] if lines else "no output"
+
+
+class LiveTelemetry:
+    """The telemetry thread: drains the control loop's samples and events into the live stream
+    (decimated by `live_every`) and, while one is open, a full-rate in-memory recording.
+
+    The control thread only appends to `source`; all rerun calls happen here or under `_lock` in
+    `start_recording` / `stop_recording` (which any thread may call).
+    """
+
+    def __init__(self, source: collections.deque, live: rr.RecordingStream | None, *, live_every: int = 2,
+                 block: int = 100, period_s: float = 0.05) -> None:  # fmt: skip
+        self.source = source
+        self.live = live
+        self.period_s = period_s
+        self._live_buffer = TickBuffer(block=block, every=live_every)
+        self._rec_buffer = TickBuffer(block=2 * block)
+        self._recording: tuple[rr.RecordingStream, object, float] | None = None  # (stream, storage, started)
+        self._clock = 0.0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
+
+    @property
+    def recording(self) -> bool:
+        return self._recording is not None
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Drain what is left, flush the live stream and stop the thread."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        with self._lock:
+            self._drain()
+            if self.live is not None:
+                self._live_buffer.flush([self.live])
+                self.live.flush(timeout_sec=1.0)
+
+    def start_recording(self) -> bool:
+        """Begin a fresh recording at the current time; False if one is already open."""
+        with self._lock:
+            if self._recording is not None:
+                return False
+            self._drain()
+            rec, storage = memory_recording()
+            self._recording = (rec, storage, self._clock)
+            self._rec_buffer = TickBuffer(block=self._rec_buffer.block)
+            log_event([rec], self._clock, "recording started")
+            return True
+
+    def stop_recording(self, directory: Path) -> tuple[Path, bytes] | None:
+        """Finish the open recording, save it under `directory` with a timestamped name and return
+        (path, contents); None if none is open."""
+        with self._lock:
+            if self._recording is None:
+                return None
+            self._drain()
+            rec, storage, started = self._recording
+            self._recording = None
+            self._rec_buffer.flush([rec])
+            log_event([rec], self._clock, f"recording stopped after {self._clock - started:.3f} s")
+            rec.flush(timeout_sec=2.0)
+            data = storage.drain_as_bytes()
+        directory.mkdir(parents=True, exist_ok=True)
+        path = directory / f"passivity-cbf-{time.strftime('%Y%m%d-%H%M%S')}-{int(1000 * time.time()) % 1000:03d}.rrd"
+        path.write_bytes(data)
+        return path, data
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            with self._lock:
+                self._drain()
+
+    def _drain(self) -> None:
+        source = self.source
+        live = [self.live] if self.live is not None else []
+        rec = [self._recording[0]] if self._recording is not None else []
+        while source:
+            item = source.popleft()
+            self._clock = item.t
+            if isinstance(item, Event):
+                log_event(live + rec, item.t, item.text, item.level)
+                continue
+            if live and self._live_buffer.add(item.tick, item.epsilon, t=item.t):
+                self._live_buffer.flush(live)
+            if rec and self._rec_buffer.add(item.tick, item.epsilon, t=item.t):
+                self._rec_buffer.flush(rec)

@@ -1,0 +1,203 @@
+"""The web app's control thread: a `Session` ticked in real time against the wall clock.
+
+Ticks are paced by `time.perf_counter`: the thread sleeps (releasing the GIL) when it is ahead, catches
+up a bounded backlog when it is behind, and drops a backlog older than `max_lag_s` (counted). It does no
+rendering or logging: it only appends cheap records to a deque that the telemetry thread drains, and
+publishes the latest `Tick` for the render thread. A divergence resets the arm to q₀ with a notice.
+
+Other threads change the session only through `LiveLoop`'s methods (which go through `Session.request`).
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers import Goal, Params
+
+from .session import Session, Tick
+
+STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
+_RING = 4096  # ticks kept for statistics (> 1 s at 1 kHz)
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One tick for telemetry. `t` is the app's simulated clock, which keeps running across resets."""
+
+    t: float
+    tick: Tick
+    epsilon: float
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """A notice, controller switch or reset, marked on the telemetry timeline at simulated time `t`."""
+
+    t: float
+    text: str
+    level: str = "INFO"  # INFO, WARN or ERROR
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStats:
+    """What the status panel shows about the loop, over the last `STATS_WINDOW_S` of wall time."""
+
+    rate_hz: float  # achieved control rate
+    realtime_factor: float  # simulated seconds per wall second
+    step_median_us: float  # controller step (terms + controller), µs
+    step_p99_us: float
+    ticks: int  # since start
+    dropped_ticks: int  # backlog dropped because the loop fell behind by more than max_lag_s
+    fallbacks: int  # ticks on the fallback torque (QP failures), since start
+    resets: int  # divergence resets, since start
+    paused: bool
+
+
+class LiveLoop:
+    """Runs `session` in its own thread at `session.control_rate` ticks per wall second."""
+
+    def __init__(self, session: Session, max_lag_s: float = 0.05, queue_len: int = 200_000) -> None:
+        self.session = session
+        self.max_lag_s = max_lag_s
+        self.clock = 0.0  # simulated s since start, across resets
+        self.latest: Tick | None = None  # the render thread reads this (one reference assignment per tick)
+        self.telemetry: collections.deque[Sample | Event] = collections.deque(maxlen=queue_len)
+        self.notices: collections.deque[Event] = collections.deque(maxlen=6)
+        self.params = session.params
+        self.controller_name = session.controller_name
+        self.goal = session.goal
+        self._wall = np.full(_RING, -np.inf)
+        self._step = np.zeros(_RING)
+        self._count = 0
+        self._dropped = 0
+        self._fallbacks = 0
+        self._resets = 0
+        self._paused = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+
+    # -- lifecycle --------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Stop the thread (returns within `timeout` s: one tick is far shorter)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    # -- requests from other threads ----------------------------------------------------------------
+
+    def notify(self, text: str, level: str = "INFO") -> None:
+        """A notice for the page and the Rerun event log (thread-safe)."""
+        event = Event(self.clock, text, level)
+        self.notices.append(event)
+        self.telemetry.append(event)
+
+    def set_controller(self, name: str) -> None:
+        """Switch controller at the next tick; state, reference and goal carry over."""
+        if name != self.controller_name:
+            self.session.request(controller=name)
+            self.controller_name = name
+            self.notify(f"controller → {name}")
+
+    def set_params(self, params: Params) -> None:
+        self.params = params
+        self.session.request(params=params)
+
+    def set_goal(self, goal: Goal) -> None:
+        self.goal = goal
+        self.session.request(goal=goal)
+
+    def push(self, force: np.ndarray, duration: float = 0.2) -> None:
+        self.session.request(push=force, push_duration=duration)
+        self.notify(f"push {np.round(force, 1).tolist()} N for {duration:g} s")
+
+    def reset(self) -> None:
+        self.session.request(reset=True)
+        self.notify("reset: arm to q₀, reference to its start pose, goal kept")
+
+    def pause(self, paused: bool) -> None:
+        if paused == self._paused.is_set():
+            return
+        if paused:
+            self._paused.set()
+        else:
+            self._paused.clear()
+        self.notify("paused" if paused else "resumed")
+
+    # -- statistics ---------------------------------------------------------------------------------
+
+    def stats(self) -> LoopStats:
+        """Rate and step-time percentiles over the last second (cheap enough for a few calls a second)."""
+        now = time.perf_counter()
+        recent = self._wall > now - STATS_WINDOW_S
+        n = int(recent.sum())
+        steps = self._step[recent] * 1e6
+        rate = n / STATS_WINDOW_S
+        return LoopStats(
+            rate_hz=rate,
+            realtime_factor=rate * self.session.dt,
+            step_median_us=float(np.median(steps)) if n else float("nan"),
+            step_p99_us=float(np.percentile(steps, 99)) if n else float("nan"),
+            ticks=self._count,
+            dropped_ticks=self._dropped,
+            fallbacks=self._fallbacks,
+            resets=self._resets,
+            paused=self._paused.is_set(),
+        )  # fmt: skip
+
+    # -- the thread ---------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        dt = self.session.dt
+        due = time.perf_counter()
+        while not self._stop.is_set():
+            if self._paused.is_set():
+                self._stop.wait(0.02)
+                due = time.perf_counter()
+                continue
+            now = time.perf_counter()
+            if now < due:
+                time.sleep(min(due - now, 0.005))
+                continue
+            behind = now - due
+            if behind > self.max_lag_s:
+                self._dropped += int(behind / dt)
+                due = now
+            self._tick(now)
+            due += dt
+
+    def _tick(self, now: float) -> None:
+        session = self.session
+        try:
+            tick = session.tick()
+        except Exception as err:  # a bug in a controller must not kill the page: reset and say so
+            session.reset()
+            self._resets += 1
+            self.notify(f"control step failed ({type(err).__name__}: {err}); arm reset to q₀", "ERROR")
+            return
+        i = self._count % _RING
+        self._wall[i] = now
+        self._step[i] = tick.step_time_s
+        self._count += 1
+        self._fallbacks += tick.command.fallback
+        self.telemetry.append(Sample(self.clock, tick, session.params.epsilon))
+        self.clock += session.dt
+        if tick.diverged:
+            session.reset()
+            self._resets += 1
+            self.notify(f"{tick.command.controller} diverged at t = {tick.t:.3f} s "
+                        f"(μ = {tick.command.mu:.2g}); arm reset to q₀", "WARN")  # fmt: skip
+            return
+        self.latest = tick

@@ -1,0 +1,122 @@
+"""The arm in viser, drawn from the MJCF's geoms: one scene frame per body, its geoms as child meshes.
+
+Posing one frame per body is ~3× cheaper than one node per geom. Poses come from this view's own
+`MjData` (forward kinematics of a snapshot q), so the render thread never reads the simulation's data
+while the control thread writes it. The arm can be tinted toward red (the singular-region warning), and
+the tool's last body is drawn a second time as a translucent "ghost" at another pose (the reference).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import trimesh
+import viser
+
+TINT_LEVELS = 20  # the tint is quantised so colours are resent only when they visibly change
+WARNING_RGB = np.array([0.9, 0.08, 0.05])
+ARM_GROUP = 2  # the MJCF's visual group for the arm
+
+
+def geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
+    """A mesh of MuJoCo primitive geom `geom` in its own frame, or None for unsupported types."""
+    kind, size = model.geom_type[geom], model.geom_size[geom]
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return trimesh.creation.capsule(height=2 * size[1], radius=size[0], count=[16, 12])
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return trimesh.creation.cylinder(radius=size[0], height=2 * size[1], sections=24)
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return trimesh.creation.box(extents=2 * size[:3])
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
+    return None
+
+
+def quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    """wxyz quaternion of a rotation matrix."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).reshape(9))
+    return quat
+
+
+class RobotView:
+    """The arm's bodies in `scene` under `root`, posed by `update(q)`; `tool_site` is the task point."""
+
+    def __init__(self, scene: viser.SceneApi, model: mujoco.MjModel, qpos_index: np.ndarray,
+                 tool_site: str = "tool", root: str = "/robot") -> None:  # fmt: skip
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.qpos_index = qpos_index
+        self._frames: dict[int, viser.FrameHandle] = {}
+        self._meshes: list[tuple[viser.MeshHandle, np.ndarray]] = []  # (handle, base rgb 0..1)
+        self._tint_level = 0
+        for body in range(1, model.nbody):
+            geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_group[g] == ARM_GROUP]
+            if not geoms:
+                continue
+            name = f"{root}/{model.body(body).name}"
+            self._frames[body] = scene.add_frame(name, show_axes=False)
+            for g in geoms:
+                self._add_geom(scene, f"{name}/{model.geom(g).name or g}", g, model.geom_pos[g], model.geom_quat[g])
+        site = model.site(tool_site)
+        self.tool_body = int(model.site_bodyid[site.id])
+        self._site_pos, self._site_quat = model.site_pos[site.id].copy(), model.site_quat[site.id].copy()
+        self.ghost = self._add_ghost(scene, f"{root}_ghost")
+
+    def _add_geom(self, scene: viser.SceneApi, name: str, geom: int, pos: np.ndarray, quat: np.ndarray,
+                  opacity: float | None = None) -> viser.MeshHandle | None:  # fmt: skip
+        mesh = geom_mesh(self.model, geom)
+        if mesh is None:
+            return None
+        rgb = self.model.geom_rgba[geom, :3].astype(float)
+        handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=tuple(rgb), opacity=opacity,
+                                       position=pos, wxyz=quat, cast_shadow=opacity is None)  # fmt: skip
+        if opacity is None:
+            self._meshes.append((handle, rgb))
+        return handle
+
+    def _add_ghost(self, scene: viser.SceneApi, name: str) -> viser.FrameHandle:
+        """The tool's body, translucent, in a frame placed at the tool point (pose it with `set_ghost`)."""
+        ghost = scene.add_frame(name, show_axes=True, axes_length=0.08, axes_radius=0.004)
+        # geom pose in the site frame = (site in body)⁻¹ · (geom in body)
+        site_inv_quat = np.empty(4)
+        mujoco.mju_negQuat(site_inv_quat, self._site_quat)
+        for g in range(self.model.ngeom):
+            if self.model.geom_bodyid[g] != self.tool_body or self.model.geom_group[g] != ARM_GROUP:
+                continue
+            pos, quat = np.empty(3), np.empty(4)
+            mujoco.mju_rotVecQuat(pos, self.model.geom_pos[g] - self._site_pos, site_inv_quat)
+            mujoco.mju_mulQuat(quat, site_inv_quat, self.model.geom_quat[g])
+            self._add_geom(scene, f"{name}/{self.model.geom(g).name or g}", g, pos, quat, opacity=0.3)
+        return ghost
+
+    def update(self, q: np.ndarray) -> None:
+        """Pose every body frame at joint positions q (the controller's joint order)."""
+        self.data.qpos[self.qpos_index] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        for body, frame in self._frames.items():
+            frame.position = self.data.xpos[body]
+            frame.wxyz = self.data.xquat[body]
+
+    def set_ghost(self, R: np.ndarray, p: np.ndarray) -> None:
+        """Place the translucent ghost's tool point at pose (R, p)."""
+        self.ghost.position = p
+        self.ghost.wxyz = quat_from_matrix(R)
+
+    def set_tint(self, amount: float) -> bool:
+        """Blend the arm's colours toward red by `amount` ∈ [0, 1]; True if the colours were resent."""
+        level = int(round(float(np.clip(amount, 0.0, 1.0)) * TINT_LEVELS))
+        if level == self._tint_level:
+            return False
+        self._tint_level = level
+        a = level / TINT_LEVELS
+        for handle, rgb in self._meshes:
+            handle.color = tuple((1 - a) * rgb + a * WARNING_RGB)
+        return True
+
+
+def singularity_tint(mu: float, epsilon: float, span: float = 1.0) -> float:
+    """0 when μ ≥ (1 + span) ε, rising linearly to 1 at μ ≤ ε (non-finite μ counts as singular)."""
+    if not np.isfinite(mu):
+        return 1.0
+    return float(np.clip(((1 + span) * epsilon - mu) / (span * epsilon), 0.0, 1.0))

@@ -1,0 +1,144 @@
+"""`passivity-cbf serve`: the control loop, the viser page and the live Rerun stream, started and stopped
+together.
+
+`App` owns the parts and their order: the Rerun subprocess first (it may refuse a busy port), then the
+telemetry thread, the viser server and its page, the control loop and the render thread. `stop` undoes
+it in reverse within ~2 s and saves an open recording under the recordings directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import viser
+
+from .live_loop import LiveLoop
+from .scenarios import get_scenario
+from .session import Session
+from .telemetry import LiveTelemetry, RerunServer, live_recording
+from .ui import ControlPanel
+
+
+@dataclass(frozen=True)
+class ServeOptions:
+    """What `serve` needs; the CLI's `serve` options map one to one."""
+
+    host: str = "127.0.0.1"
+    port: int = 8080
+    rerun_grpc_port: int = 9876
+    rerun_web_port: int = 9090
+    no_rerun: bool = False
+    scenario: str = "paper"
+    controller: str = "proposed"
+    recordings_dir: Path = Path("recordings")
+    control_rate: float = 1000.0
+    live_every: int = 2  # live stream decimation (the recording keeps every tick)
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> ServeOptions:
+        return cls(host=args.host, port=args.port, rerun_grpc_port=args.rerun_grpc_port,
+                   rerun_web_port=args.rerun_web_port, no_rerun=args.no_rerun, scenario=args.scenario,
+                   controller=args.controller, recordings_dir=args.recordings_dir, control_rate=args.control_rate,
+                   live_every=args.live_every)  # fmt: skip
+
+
+class App:
+    """The running web app. `start()`, then `stop()` (idempotent)."""
+
+    def __init__(self, options: ServeOptions) -> None:
+        self.options = options
+        session = Session(get_scenario(options.scenario), controller_name=options.controller,
+                          control_rate=options.control_rate)  # fmt: skip
+        self.loop = LiveLoop(session)
+        self.rerun = None if options.no_rerun else RerunServer(options.host, options.rerun_grpc_port,
+                                                                options.rerun_web_port)  # fmt: skip
+        self.server: viser.ViserServer | None = None
+        self.panel: ControlPanel | None = None
+        self.telemetry: LiveTelemetry | None = None
+        self._stopped = False
+
+    @property
+    def url(self) -> str:
+        """The page's URL (viser may have moved to another port than the one asked for)."""
+        assert self.server is not None
+        host = "127.0.0.1" if self.options.host in ("0.0.0.0", "::") else self.options.host
+        return f"http://{host}:{self.server.get_port()}"
+
+    @property
+    def rerun_url(self) -> str | None:
+        return self.rerun.viewer_url() if self.rerun is not None else None
+
+    def start(self) -> None:
+        live = None
+        if self.rerun is not None:
+            self.rerun.start()
+            live = live_recording(self.rerun.grpc_url)
+        self.telemetry = LiveTelemetry(self.loop.telemetry, live, live_every=self.options.live_every)
+        self.telemetry.start()
+        self.server = viser.ViserServer(host=self.options.host, port=self.options.port, verbose=False)
+        self.panel = ControlPanel(self.server, self.loop, self.telemetry, self.options.recordings_dir,
+                                  self.rerun_url)  # fmt: skip
+        self.loop.notify(f"serving {self.options.scenario} with {self.loop.controller_name}")
+        self.loop.start()
+        self.panel.start()
+
+    def stop(self) -> None:
+        """Stop everything in reverse order; an open recording is saved first."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.loop.stop()
+        if self.panel is not None:
+            self.panel.stop()
+            saved = self.panel.save_recording()
+            if saved is not None:
+                print(f"passivity-cbf: recording saved to {saved[0]}", file=sys.stderr)
+        if self.telemetry is not None:
+            self.telemetry.stop()
+            if self.telemetry.live is not None:
+                self.telemetry.live.disconnect()
+        if self.server is not None:
+            self.server.stop()
+        if self.rerun is not None:
+            self.rerun.stop()
+
+
+def serve(args: argparse.Namespace) -> int:
+    """Run the web app until Ctrl-C or SIGTERM."""
+    from .cli import UsageError
+
+    options = ServeOptions.from_args(args)
+    for option, port in (("--port", options.port), ("--rerun-grpc-port", options.rerun_grpc_port),
+                         ("--rerun-web-port", options.rerun_web_port)):  # fmt: skip
+        if not 0 < port < 65536:
+            raise UsageError(f"passivity-cbf: error: argument {option}: not a port: {port}")
+    if not options.control_rate > 0:
+        raise UsageError(f"passivity-cbf: error: argument --control-rate: must be positive, got {options.control_rate}")
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    app = App(options)
+    try:
+        try:
+            app.start()
+        except RuntimeError as err:
+            print(f"passivity-cbf: error: {err}", file=sys.stderr)
+            return 1
+        print(f"passivity-cbf: page at {app.url}", flush=True)
+        if app.rerun_url:
+            print(f"passivity-cbf: live plots at {app.rerun_url}", flush=True)
+        while not stop.wait(0.2):
+            pass
+        started = time.perf_counter()
+        print("passivity-cbf: stopping", file=sys.stderr, flush=True)
+    finally:
+        app.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    print(f"passivity-cbf: stopped in {time.perf_counter() - started:.2f} s", file=sys.stderr, flush=True)
+    return 0

@@ -1,0 +1,331 @@
+"""The viser page: the arm, the goal gizmo, the reference ghost, the controls and the status panel.
+
+Every GUI handle is created on the server (not per client), so all tabs share one state: a change in
+one tab shows in all. viser does not validate input, so every callback does: out-of-range slider values
+and unknown dropdown options are clamped or reverted with a visible notice, and a goal too far from the
+base or non-finite is clamped or rejected. Callbacks run on viser's thread pool; they only talk to the
+control loop through `LiveLoop`'s thread-safe methods. A render thread (not the control thread) poses
+the arm at `RENDER_HZ` and refreshes the status and the in-page plot a few times a second.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from controllers import CONTROLLER_NAMES, Goal, ParamError
+
+from .live_loop import LiveLoop, LoopStats
+from .robot_view import RobotView, quat_from_matrix, singularity_tint
+from .scenarios import SCENARIOS
+from .session import Tick
+from .telemetry import LiveTelemetry
+
+RENDER_HZ = 30.0
+STATUS_EVERY = 8  # render frames per status refresh (≈ 4 Hz)
+PLOT_WINDOW_S = 10.0  # in-page plot: the last seconds of μ and V
+MAX_GOAL_DISTANCE_M = 2.0  # goals farther than this from the base are clamped onto this sphere
+PRESETS = {"paper (unreachable)": "paper", "reachable": "reachable", "overhead (singular)": "overhead"}
+PUSH_DIRECTIONS = {"random": None, "+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
+                   "+z": (0, 0, 1), "-z": (0, 0, -1)}  # fmt: skip
+PUSH_DURATION_S = 0.2
+
+
+@dataclass(frozen=True, slots=True)
+class SliderSpec:
+    """A parameter slider. With `log`, the slider shows log₁₀ of the parameter."""
+
+    label: str
+    field: str
+    low: float
+    high: float
+    step: float
+    log: bool = False
+    hint: str = ""
+
+    def to_param(self, shown: float) -> float:
+        return 10.0**shown if self.log else shown
+
+    def to_shown(self, value: float) -> float:
+        return round(math.log10(value), 6) if self.log else value
+
+
+SLIDERS = (
+    SliderSpec("epsilon", "epsilon", 0.005, 0.1, 0.001, hint="manipulability bound: the CBF keeps μ ≥ ε"),
+    SliderSpec("w1 (log₁₀)", "w1", -2.0, 3.0, 0.1, log=True, hint="weight of ‖u_r − u_nom‖² (proposed)"),
+    SliderSpec("w2 (log₁₀)", "w2", -1.0, 3.0, 0.1, log=True, hint="weight of the task-force residual ‖r‖²"),
+    SliderSpec("kp_ref", "kp_ref", 0.5, 20.0, 0.5, hint="reference PD stiffness K_P^ref, 1/s²"),
+    SliderSpec("kd_ref", "kd_ref", 0.5, 20.0, 0.5, hint="reference PD damping K_D^ref, 1/s"),
+)
+
+
+def clamp_goal(position: np.ndarray, wxyz: np.ndarray,
+               max_distance: float = MAX_GOAL_DISTANCE_M) -> tuple[Goal | None, str | None]:  # fmt: skip
+    """A goal from a gizmo pose, and a notice when it was clamped; (None, notice) if it is unusable."""
+    position, wxyz = np.asarray(position, dtype=float), np.asarray(wxyz, dtype=float)
+    norm = float(np.linalg.norm(wxyz))
+    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(wxyz)) and norm > 1e-9):
+        return None, "goal rejected: its pose is not finite"
+    notice = None
+    distance = float(np.linalg.norm(position))
+    if distance > max_distance:
+        position = position * (max_distance / distance)
+        notice = f"goal {distance:.2f} m from the base: clamped to {max_distance:g} m"
+    w, x, y, z = wxyz / norm
+    R = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+    return Goal(R=R, p=position), notice
+
+
+def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilon: float, recording: bool) -> str:
+    """The status panel's text."""
+    rate = f"{stats.rate_hz:.0f} Hz, real-time factor {stats.realtime_factor:.2f}"
+    lines = [f"**Controller** `{controller}`{'  ·  **paused**' if stats.paused else ''}",
+             f"**Loop** {rate}; step median {stats.step_median_us:.0f} µs, p99 {stats.step_p99_us:.0f} µs"]  # fmt: skip
+    if tick is not None:
+        c = tick.command
+        below = "  **below ε**" if c.mu < epsilon else ""
+        lines += [
+            f"**μ** {c.mu:.4f} vs **ε** {epsilon:.3f}{below}",
+            f"**V** {c.V:.4g} J, **V̇** {c.Vdot:.3g} W",
+            f"**CBF** {'active' if c.cbf_active else 'inactive'}, "
+            f"**passivity** {'active' if c.passivity_active else 'inactive'}",
+            f"**QP** {c.qp_status}{' (fallback torque)' if c.fallback else ''}; fallbacks {stats.fallbacks}",
+        ]  # fmt: skip
+    lines.append(f"ticks {stats.ticks}, dropped {stats.dropped_ticks}, divergence resets {stats.resets}"
+                 f"{'  ·  **recording**' if recording else ''}")  # fmt: skip
+    return "  \n".join(lines)
+
+
+class ControlPanel:
+    """The page of one viser server, wired to a `LiveLoop` and a `LiveTelemetry`."""
+
+    def __init__(self, server: viser.ViserServer, loop: LiveLoop, telemetry: LiveTelemetry,
+                 recordings_dir: Path, rerun_url: str | None) -> None:  # fmt: skip
+        self.server, self.loop, self.telemetry = server, loop, telemetry
+        self.recordings_dir = recordings_dir
+        self.last_download: tuple[str, int] | None = None  # (file name, bytes) of the last recording sent
+        self._rng = np.random.default_rng()
+        self._history: collections.deque[tuple[float, float, float]] = collections.deque(
+            maxlen=int(PLOT_WINDOW_S * RENDER_HZ))
+        self._build_scene()
+        self._build_gui(rerun_url)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._render_loop, name="render", daemon=True)
+
+    # -- page -------------------------------------------------------------------------------------
+
+    def _build_scene(self) -> None:
+        scene, sim = self.server.scene, self.loop.session.sim
+        scene.set_up_direction("+z")
+        scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
+        self.robot = RobotView(scene, sim.model, sim.map.qpos)
+        self.tool = scene.add_frame("/tool", axes_length=0.1, axes_radius=0.005)
+        goal = self.loop.goal
+        self.gizmo = scene.add_transform_controls("/goal", scale=0.25, position=goal.p, wxyz=quat_from_matrix(goal.R))
+        self.gizmo.on_update(lambda _event: self._on_gizmo())
+        self.server.initial_camera.position = (1.9, -0.9, 1.2)
+        self.server.initial_camera.look_at = (0.1, 0.45, 0.35)
+
+    def _build_gui(self, rerun_url: str | None) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_width="large", show_share_button=False)
+        link = f"[Open the live plots in Rerun ↗]({rerun_url})" if rerun_url else "Rerun live stream off"
+        gui.add_markdown(f"**passivity-cbf** · Gen3 in MuJoCo · {link}")
+        self.status = gui.add_markdown("starting…")
+        self.plot = gui.add_uplot(
+            (np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
+            (uplot.Series(label="t (s)"), uplot.Series(label="μ", stroke="#28aa5a", width=2, scale="mu"),
+             uplot.Series(label="ε", stroke="#dc2828", width=1, scale="mu"),
+             uplot.Series(label="V", stroke="#4287f5", width=2, scale="V")),
+            scales={"x": uplot.Scale(time=False), "mu": uplot.Scale(auto=True), "V": uplot.Scale(auto=True)},
+            axes=(uplot.Axis(), uplot.Axis(scale="mu", label="μ"), uplot.Axis(scale="V", side=1, label="V (J)")),
+            title="μ and V, last 10 s", aspect=2.0,
+        )  # fmt: skip
+        self.notices = gui.add_markdown("")
+
+        with gui.add_folder("Control"):
+            self.controller = gui.add_dropdown("Controller", CONTROLLER_NAMES, initial_value=self.loop.controller_name)
+            self.controller.on_update(lambda _e: self._on_controller())
+            self.sliders = {}
+            for spec in SLIDERS:
+                handle = gui.add_slider(spec.label, min=spec.low, max=spec.high, step=spec.step, hint=spec.hint,
+                                        initial_value=spec.to_shown(getattr(self.loop.params, spec.field)))  # fmt: skip
+                handle.on_update(lambda _e, spec=spec: self._on_param(spec))
+                self.sliders[spec.field] = handle
+        with gui.add_folder("Goal and arm"):
+            self.preset = gui.add_dropdown("Goal preset", tuple(PRESETS), initial_value=self._initial_preset())
+            self.preset.on_update(lambda _e: self._on_preset())
+            self.reset_button = gui.add_button("Reset", hint="arm to q₀, reference to its start pose, goal kept")
+            self.reset_button.on_click(lambda _e: self.loop.reset())
+            self.pause_button = gui.add_button("Pause")
+            self.pause_button.on_click(lambda _e: self._on_pause(True))
+            self.resume_button = gui.add_button("Resume", disabled=True)
+            self.resume_button.on_click(lambda _e: self._on_pause(False))
+            self.push_direction = gui.add_dropdown("Push direction", tuple(PUSH_DIRECTIONS), initial_value="random")
+            self.push_direction.on_update(lambda _e: self._check_option(self.push_direction, "random"))
+            self.push_force = gui.add_slider("Push force (N)", min=0.0, max=100.0, step=1.0, initial_value=30.0)
+            self.push_force.on_update(lambda _e: self._clamp_slider(self.push_force, 0.0, 100.0, 30.0))
+            self.push_button = gui.add_button("Push", hint=f"a force on the tool for {PUSH_DURATION_S} s")
+            self.push_button.on_click(lambda _e: self._on_push())
+        with gui.add_folder("Recording"):
+            self.start_button = gui.add_button("Start recording", hint="a fresh .rrd, separate from the live stream")
+            self.start_button.on_click(lambda _e: self._on_start_recording())
+            self.stop_button = gui.add_button("Stop recording", disabled=True, hint="save and download the .rrd")
+            self.stop_button.on_click(lambda event: self._on_stop_recording(event.client))
+
+    def _initial_preset(self) -> str:
+        by_scenario = {name: label for label, name in PRESETS.items()}
+        return by_scenario.get(self.loop.session.scenario.name, next(iter(PRESETS)))
+
+    # -- validation helpers -------------------------------------------------------------------------
+
+    def _clamp_slider(self, handle: viser.GuiSliderHandle, low: float, high: float, fallback: float) -> float | None:
+        """The slider's value if in range; otherwise set it to the clamped value (which fires its
+        callback again) with a notice, and return None."""
+        raw = handle.value
+        value = float(np.clip(raw, low, high)) if isinstance(raw, (int, float)) and math.isfinite(raw) else fallback
+        if value == raw:
+            return value
+        self.loop.notify(f"{handle.label}: {raw!r} is outside [{low:g}, {high:g}]; set to {value:g}", "WARN")
+        handle.value = value
+        return None
+
+    def _check_option(self, handle: viser.GuiDropdownHandle, fallback: str) -> str | None:
+        """The dropdown's value if it is one of its options; otherwise revert it with a notice."""
+        if handle.value in handle.options:
+            return handle.value
+        self.loop.notify(f"{handle.label}: {handle.value!r} is not an option; back to {fallback!r}", "WARN")
+        handle.value = fallback
+        return None
+
+    # -- callbacks (viser's thread pool) ------------------------------------------------------------
+
+    def _on_controller(self) -> None:
+        name = self._check_option(self.controller, self.loop.controller_name)
+        if name is not None:
+            self.loop.set_controller(name)
+
+    def _on_param(self, spec: SliderSpec) -> None:
+        handle = self.sliders[spec.field]
+        current = spec.to_shown(getattr(self.loop.params, spec.field))
+        shown = self._clamp_slider(handle, spec.low, spec.high, current)
+        if shown is None:
+            return
+        try:
+            params = self.loop.params.with_(**{spec.field: spec.to_param(shown)})
+        except ParamError as err:
+            self.loop.notify(f"{spec.label}: {err}; kept {current:g}", "WARN")
+            handle.value = current
+            return
+        self.loop.set_params(params)
+
+    def _on_preset(self) -> None:
+        label = self._check_option(self.preset, self._initial_preset())
+        if label is None:
+            return
+        s = SCENARIOS[PRESETS[label]]
+        goal = Goal.from_rpy(s.goal_rpy, s.goal_position)
+        self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
+        self.loop.set_goal(goal)
+        self.loop.notify(f"goal preset: {label}")
+
+    def _on_gizmo(self) -> None:
+        goal, notice = clamp_goal(np.array(self.gizmo.position), np.array(self.gizmo.wxyz))
+        if notice is not None:
+            self.loop.notify(notice, "WARN")
+        if goal is None:
+            goal = self.loop.goal
+        self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
+        self.loop.set_goal(goal)
+
+    def _on_pause(self, paused: bool) -> None:
+        self.loop.pause(paused)
+        self.pause_button.disabled, self.resume_button.disabled = paused, not paused
+
+    def _on_push(self) -> None:
+        direction = PUSH_DIRECTIONS.get(self.push_direction.value)
+        if direction is None:
+            direction = self._rng.normal(size=3)
+        direction = np.asarray(direction, dtype=float)
+        self.loop.push(float(self.push_force.value) * direction / np.linalg.norm(direction), PUSH_DURATION_S)
+
+    def _on_start_recording(self) -> None:
+        if self.telemetry.start_recording():
+            self.loop.notify("recording started")
+        self.start_button.disabled, self.stop_button.disabled = True, False
+
+    def _on_stop_recording(self, client: viser.ClientHandle | None) -> None:
+        """Finish the recording, save it and send it to the tab that asked (any tab may ask)."""
+        saved = self.save_recording()
+        if saved is None:
+            return
+        path, data = saved
+        if client is not None:
+            try:
+                client.send_file_download(path.name, data, save_immediately=True)
+                self.last_download = (path.name, len(data))
+            except Exception as err:  # the tab closed in between: the file is saved anyway
+                self.loop.notify(f"download to the tab failed ({err}); the file is saved", "WARN")
+
+    def save_recording(self) -> tuple[Path, bytes] | None:
+        """Finish and save the open recording, if any (also called at shutdown)."""
+        saved = self.telemetry.stop_recording(self.recordings_dir)
+        self.start_button.disabled, self.stop_button.disabled = False, True
+        if saved is not None:
+            self.loop.notify(f"recording saved: {saved[0]} ({len(saved[1]) / 1e6:.1f} MB)")
+        return saved
+
+    # -- render thread ------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(1.0)
+
+    def _render_loop(self) -> None:
+        frame, last = 0, None
+        while not self._stop.wait(1.0 / RENDER_HZ):
+            tick = self.loop.latest
+            with self.server.atomic():
+                if tick is not None and tick is not last:
+                    self.render(tick)
+                    last = tick
+                if frame % STATUS_EVERY == 0:
+                    self.refresh_status(tick)
+            frame += 1
+
+    def render(self, tick: Tick) -> None:
+        """Pose the arm, the tool frame and the reference ghost at `tick`; tint by μ/ε."""
+        epsilon = self.loop.params.epsilon
+        self.robot.update(tick.q)
+        self.robot.set_tint(singularity_tint(tick.command.mu, epsilon))
+        self.robot.set_ghost(tick.reference.R, tick.reference.p)
+        self.tool.position, self.tool.wxyz = tick.tool_p, quat_from_matrix(tick.tool_R)
+        self._history.append((self.loop.clock, tick.command.mu, tick.command.V))
+
+    def refresh_status(self, tick: Tick | None) -> None:
+        """Status text, notices and the in-page plot."""
+        epsilon = self.loop.params.epsilon
+        self.status.content = status_markdown(tick, self.loop.stats(), self.loop.controller_name, epsilon,
+                                              self.telemetry.recording)  # fmt: skip
+        self.notices.content = "  \n".join(f"{'⚠ ' if n.level != 'INFO' else ''}{n.text}"
+                                           for n in reversed(self.loop.notices))  # fmt: skip
+        if len(self._history) >= 2:
+            t, mu, V = (np.array(column) for column in zip(*self._history))
+            self.plot.data = (t, np.where(np.isfinite(mu), mu, np.nan), np.full_like(t, epsilon),
+                              np.where(np.isfinite(V), V, np.nan))  # fmt: skip
+
