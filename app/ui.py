@@ -133,7 +133,7 @@ class ControlPanel:
         self.tool = scene.add_frame("/tool", axes_length=0.1, axes_radius=0.005)
         goal = self.loop.goal
         self.gizmo = scene.add_transform_controls("/goal", scale=0.25, position=goal.p, wxyz=quat_from_matrix(goal.R))
-        self.gizmo.on_update(lambda _event: self._on_gizmo())
+        self.gizmo.on_update(lambda _event: self.on_gizmo_moved())
         self.server.initial_camera.position = (1.9, -0.9, 1.2)
         self.server.initial_camera.look_at = (0.1, 0.45, 0.35)
 
@@ -240,7 +240,8 @@ class ControlPanel:
         self.loop.set_goal(goal)
         self.loop.notify(f"goal preset: {label}")
 
-    def _on_gizmo(self) -> None:
+    def on_gizmo_moved(self) -> None:
+        """Validate the gizmo pose a client sent (clamp or reject with a notice) and make it the goal."""
         goal, notice = clamp_goal(np.array(self.gizmo.position), np.array(self.gizmo.wxyz))
         if notice is not None:
             self.loop.notify(notice, "WARN")

@@ -1,0 +1,262 @@
+"""The web app's session and UI logic against a real in-process viser server (no browser).
+
+GUI callbacks are driven by assigning `handle.value`, which makes viser fire them as a client would.
+Every test starts its own `App` on free ports and stops it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tests.webapp_helpers import free_port, rrd_contents, start_app, wait_until
+
+from app.scenarios import SCENARIOS
+from app.telemetry import port_in_use
+from app.ui import MAX_GOAL_DISTANCE_M, clamp_goal
+from controllers import Goal
+
+PLOTS = ("/plots/V", "/plots/Vdot", "/plots/mu", "/plots/epsilon")
+
+
+@pytest.fixture
+def app(tmp_path: Path):
+    app = start_app(tmp_path / "recordings")
+    wait_until(lambda: app.loop.latest is not None, what="the first tick")
+    yield app
+    app.stop()
+
+
+def notices(app) -> list[str]:
+    return [n.text for n in app.loop.notices]
+
+
+def latest_tick_after(app, t: float):
+    """The first published tick later than simulated time t."""
+    return wait_until(lambda: (tick := app.loop.latest) is not None and tick.t > t and tick, what=f"a tick after {t}")
+
+
+def test_loop_runs_in_real_time_and_the_status_shows_it(app) -> None:
+    time.sleep(1.2)
+    stats = app.loop.stats()
+    assert stats.rate_hz > 200 and 0.2 < stats.realtime_factor <= 1.05
+    assert math.isfinite(stats.step_p99_us) and stats.step_p99_us >= stats.step_median_us
+    app.panel.refresh_status(app.loop.latest)
+    status = app.panel.status.content
+    for word in ("proposed", "μ", "ε", "V̇", "CBF", "passivity", "QP", "p99", "real-time factor"):
+        assert word in status
+
+
+def test_controller_switch_takes_effect_without_reset(app) -> None:
+    before = app.loop.latest
+    app.panel.controller.value = "damped_ls"
+    tick = wait_until(lambda: (t := app.loop.latest).command.controller == "damped_ls" and t, what="the switch")
+    assert tick.t > before.t  # simulated time ran on: no reset
+    assert app.loop.stats().resets == 0
+    assert "controller → damped_ls" in notices(app)
+
+
+def test_unknown_controller_is_reverted_with_a_notice(app) -> None:
+    app.panel.controller.value = "bogus"
+    assert app.panel.controller.value == "proposed"
+    assert any("'bogus' is not an option" in n for n in notices(app))
+    assert latest_tick_after(app, app.loop.latest.t).command.controller == "proposed"
+
+
+def test_sliders_set_params_and_out_of_range_values_are_clamped(app) -> None:
+    app.panel.sliders["epsilon"].value = 0.05
+    assert app.loop.params.epsilon == 0.05
+    wait_until(lambda: app.loop.session.params.epsilon == 0.05, what="ε to reach the session")
+
+    app.panel.sliders["epsilon"].value = 0.5
+    assert app.panel.sliders["epsilon"].value == 0.1 and app.loop.params.epsilon == 0.1
+    assert any("epsilon: 0.5 is outside [0.005, 0.1]" in n for n in notices(app))
+
+    app.panel.sliders["w1"].value = float("nan")  # not finite: back to the current value
+    assert app.loop.params.w1 == 1.0 and app.panel.sliders["w1"].value == 0.0
+
+    app.panel.sliders["w2"].value = 2.0  # log₁₀ slider
+    assert app.loop.params.w2 == pytest.approx(100.0)
+    app.panel.push_force.value = -5.0
+    assert app.panel.push_force.value == 0.0
+
+
+def test_goal_preset_moves_gizmo_and_goal(app) -> None:
+    app.panel.preset.value = "reachable"
+    target = SCENARIOS["reachable"].goal_position
+    np.testing.assert_allclose(app.panel.gizmo.position, target)
+    wait_until(lambda: np.allclose(app.loop.latest.goal.p, target), what="the goal to reach the session")
+
+
+def test_far_or_non_finite_goals_are_clamped_or_rejected() -> None:
+    goal, notice = clamp_goal(np.array([3.0, 4.0, 0.0]), np.array([1.0, 0, 0, 0]))
+    assert np.linalg.norm(goal.p) == pytest.approx(MAX_GOAL_DISTANCE_M) and "clamped" in notice
+    goal, notice = clamp_goal(np.array([0.3, 0.2, 0.4]), np.array([0.0, 0, 0, 2.0]))
+    assert notice is None
+    np.testing.assert_allclose(goal.R, np.diag([-1.0, -1.0, 1.0]), atol=1e-12)
+    for position, wxyz in (([np.nan, 0, 0], [1, 0, 0, 0]), ([0.3, 0, 0], [0, 0, 0, 0]), ([0, 0, 0], [np.inf, 0, 0, 0])):
+        assert clamp_goal(np.array(position), np.array(wxyz)) == (None, "goal rejected: its pose is not finite")
+
+
+def test_gizmo_drag_far_away_is_clamped_and_a_bad_pose_rejected(app) -> None:
+    app.panel.gizmo.position = (0.0, 10.0, 0.0)  # as a client's drag leaves it, then its callback
+    app.panel.on_gizmo_moved()
+    np.testing.assert_allclose(app.panel.gizmo.position, (0.0, MAX_GOAL_DISTANCE_M, 0.0))
+    np.testing.assert_allclose(app.loop.goal.p, (0.0, MAX_GOAL_DISTANCE_M, 0.0))
+    assert any("clamped to 2 m" in n for n in notices(app))
+
+    app.panel.gizmo.position = (np.nan, 0.0, 0.0)
+    app.panel.on_gizmo_moved()
+    np.testing.assert_allclose(app.loop.goal.p, (0.0, MAX_GOAL_DISTANCE_M, 0.0))  # the last valid goal kept
+    np.testing.assert_allclose(app.panel.gizmo.position, (0.0, MAX_GOAL_DISTANCE_M, 0.0))
+    assert "goal rejected: its pose is not finite" in notices(app)
+    assert latest_tick_after(app, app.loop.latest.t).diverged is False
+
+
+def test_divergence_resets_the_arm_with_a_notice(app) -> None:
+    app.panel.controller.value = "unconstrained"  # blows up at the paper's singularity after ~0.6 s
+    wait_until(lambda: app.loop.stats().resets >= 1, timeout=20, what="a divergence reset")
+    assert any("unconstrained diverged" in n and "reset to q₀" in n for n in notices(app))
+    assert app.loop.running
+    tick = latest_tick_after(app, 0.05)
+    assert np.all(np.isfinite(tick.q))
+    app.panel.refresh_status(tick)
+    resets = int(re.search(r"divergence resets (\d+)", app.panel.status.content).group(1))
+    assert resets >= 1
+
+
+def test_qp_failure_shows_in_status_and_the_loop_continues(app) -> None:
+    good = app.loop.goal
+    app.panel.controller.value = "standard_qp"
+    # A poisoned goal that got past the page (NaN): the QP refuses its input and the fallback torque runs.
+    app.loop.session.request(goal=Goal(R=np.eye(3), p=np.array([np.nan, 0.0, 0.0])))
+    wait_until(lambda: app.loop.stats().fallbacks > 0, what="a QP failure")
+    app.loop.set_goal(good)
+    ticks = app.loop.stats().ticks
+    wait_until(lambda: app.loop.stats().ticks > ticks + 100, what="the loop to continue")
+    tick = latest_tick_after(app, 0.05)
+    assert not tick.command.fallback and tick.command.qp_status == "solved"
+    app.panel.refresh_status(tick)
+    assert f"fallbacks {app.loop.stats().fallbacks}" in app.panel.status.content
+
+
+def test_pause_resume_reset_and_push(app) -> None:
+    app.panel.pause_button.value = True
+    assert app.panel.resume_button.disabled is False and app.panel.pause_button.disabled is True
+    time.sleep(0.1)
+    ticks = app.loop.stats().ticks
+    time.sleep(0.3)
+    assert app.loop.stats().ticks == ticks and app.loop.stats().paused
+    app.panel.resume_button.value = True
+    wait_until(lambda: app.loop.stats().ticks > ticks + 50, what="ticks after resume")
+
+    wait_until(lambda: app.loop.latest.t > 0.3, what="some simulated time")
+    app.panel.reset_button.value = True
+    wait_until(lambda: app.loop.latest.t < 0.1, what="the reset")
+    np.testing.assert_allclose(app.loop.latest.goal.p, SCENARIOS["paper"].goal_position)  # goal kept
+
+    app.panel.push_direction.value = "+z"
+    app.panel.push_button.value = True
+    assert any(n.startswith("push [0.0, 0.0, 30.0] N") for n in notices(app))
+    app.panel.push_direction.value = "sideways"
+    assert app.panel.push_direction.value == "random"
+
+
+def test_recording_keeps_every_tick_and_marks_switches(app, tmp_path: Path) -> None:
+    app.panel.start_button.value = True
+    assert app.telemetry.recording and app.panel.stop_button.disabled is False
+    start = app.loop.stats().ticks
+    app.panel.controller.value = "damped_ls"
+    time.sleep(0.6)
+    app.panel.stop_button.value = True  # no client (a closed tab): saved, not downloaded
+    ticks = app.loop.stats().ticks - start
+    assert not app.telemetry.recording and app.panel.start_button.disabled is False
+    files = list((tmp_path / "recordings").glob("passivity-cbf-*.rrd"))
+    assert len(files) == 1
+    rows, events = rrd_contents(files[0])
+    for path in PLOTS:
+        assert abs(rows[path] - ticks) <= 0.03 * ticks + 10, (path, rows[path], ticks)  # every tick, not decimated
+    assert "controller → damped_ls" in events and "recording started" in events
+
+
+def test_shutdown_saves_an_open_recording(tmp_path: Path) -> None:
+    app = start_app(tmp_path / "recs")
+    app.panel.start_button.value = True
+    time.sleep(0.3)
+    started = time.perf_counter()
+    app.stop()
+    assert time.perf_counter() - started < 2.0
+    (path,) = (tmp_path / "recs").glob("*.rrd")
+    rows, _ = rrd_contents(path)
+    assert all(rows[p] > 50 for p in PLOTS)
+    assert not port_in_use("127.0.0.1", app.server.get_port())
+
+
+def test_live_stream_reaches_a_rerun_viewer(tmp_path: Path) -> None:
+    """A headless Rerun viewer connected to the live proxy receives the plots and the switch event."""
+    app = start_app(tmp_path / "recs", rerun=True)
+    received = tmp_path / "live.rrd"
+    viewer = subprocess.Popen([sys.executable, "-m", "rerun_cli", "--headless", "--port", str(free_port()),
+                               "--save", str(received), app.rerun.grpc_url],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        time.sleep(1.5)
+        app.panel.controller.value = "damped_ls"
+        time.sleep(1.5)
+    finally:
+        app.stop()
+        viewer.send_signal(signal.SIGINT)
+        viewer.wait(10)
+    rows, events = rrd_contents(received)
+    assert all(rows.get(p, 0) > 100 for p in PLOTS), rows
+    assert "controller → damped_ls" in events
+    for port in (app.rerun.grpc_port, app.rerun.web_port):
+        assert not port_in_use("127.0.0.1", port)
+
+
+def test_serve_stops_on_sigterm_within_two_seconds(tmp_path: Path) -> None:
+    ports = [free_port() for _ in range(3)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", str(ports[0]), "--rerun-grpc-port", str(ports[1]),
+         "--rerun-web-port", str(ports[2]), "--recordings-dir", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        line = ""
+        while "page at" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        url = line.split("page at ")[1].strip()
+        assert url.startswith("http://127.0.0.1:")
+        assert "live plots at http://127.0.0.1:" in proc.stdout.readline()
+        assert all(port_in_use("127.0.0.1", p) for p in ports)
+        time.sleep(1.0)
+        started = time.perf_counter()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(5) == 0
+        assert time.perf_counter() - started < 2.0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not any(port_in_use("127.0.0.1", p) for p in ports)
+
+
+def test_serve_refuses_a_busy_rerun_port(tmp_path: Path) -> None:
+    app = start_app(tmp_path, rerun=True)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "app.cli", "serve", "--port", str(free_port()),
+             "--rerun-grpc-port", str(app.rerun.grpc_port), "--rerun-web-port", str(free_port())],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+    finally:
+        app.stop()
+    assert proc.returncode == 1
+    assert f"port {app.rerun.grpc_port} on 127.0.0.1 is already in use" in proc.stderr

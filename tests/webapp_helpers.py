@@ -1,0 +1,54 @@
+"""Helpers shared by the web-app tests: free ports, polling, and an `App` on free ports."""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+from typing import Callable
+
+from app.server import App, ServeOptions
+
+
+def free_port() -> int:
+    """A TCP port nobody listens on right now (the OS picks it)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_until(predicate: Callable[[], object], timeout: float = 10.0, what: str = "condition") -> object:
+    """Poll `predicate` until it is truthy; AssertionError naming `what` after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def start_app(recordings: Path, *, rerun: bool = False, **options) -> App:
+    """A started `App` on free ports (stop it yourself)."""
+    app = App(ServeOptions(port=free_port(), rerun_grpc_port=free_port(), rerun_web_port=free_port(),
+                           no_rerun=not rerun, recordings_dir=recordings, **options))  # fmt: skip
+    app.start()
+    return app
+
+
+def rrd_contents(path: Path) -> tuple[dict[str, int], list[str]]:
+    """Rows per entity path (temporal data) and the event texts of an `.rrd` file, read back with Rerun."""
+    import rerun.chunk
+
+    rows: dict[str, int] = {}
+    events: list[str] = []
+    for chunk in rerun.chunk.RrdReader(str(path)).stream():
+        if chunk.is_static:
+            continue
+        entity = str(chunk.entity_path)
+        rows[entity] = rows.get(entity, 0) + chunk.num_rows
+        if entity == "/events/log":
+            batch = chunk.to_record_batch()
+            column = next(name for name in batch.schema.names if name.endswith(":text"))
+            events += [str(v) for values in batch.column(column).to_pylist() for v in (values or [])]
+    return rows, events
