@@ -55,6 +55,7 @@ class LoopStats:
     dropped_ticks: int  # backlog dropped because the loop fell behind by more than max_lag_s
     fallbacks: int  # ticks on the fallback torque (QP failures), since start
     resets: int  # divergence resets, since start
+    errors: int  # control steps that raised (a bug), since start; each one resets the arm
     paused: bool
 
 
@@ -77,6 +78,8 @@ class LiveLoop:
         self._dropped = 0
         self._fallbacks = 0
         self._resets = 0
+        self._errors = 0
+        self._last_error = ""
         self._paused = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
@@ -154,6 +157,7 @@ class LiveLoop:
             dropped_ticks=self._dropped,
             fallbacks=self._fallbacks,
             resets=self._resets,
+            errors=self._errors,
             paused=self._paused.is_set(),
         )  # fmt: skip
 
@@ -182,10 +186,13 @@ class LiveLoop:
         session = self.session
         try:
             tick = session.tick()
-        except Exception as err:  # a bug in a controller must not kill the page: reset and say so
+        except Exception as err:  # a bug in a controller must not kill the page: reset and say so (once)
             session.reset()
-            self._resets += 1
-            self.notify(f"control step failed ({type(err).__name__}: {err}); arm reset to q₀", "ERROR")
+            self._errors += 1
+            message = f"control step failed ({type(err).__name__}: {err}); arm reset to q₀"
+            if message != self._last_error:
+                self._last_error = message
+                self.notify(message, "ERROR")
             return
         i = self._count % _RING
         self._wall[i] = now

@@ -32,6 +32,12 @@ def geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
     return None
 
 
+def rgb255(rgb: np.ndarray) -> tuple[int, int, int]:
+    """An RGB colour in [0, 1] as 0–255 integers (a handle's `color` setter sends values unconverted)."""
+    r, g, b = (int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgb)
+    return r, g, b
+
+
 def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     """wxyz quaternion of a rotation matrix."""
     quat = np.empty(4)
@@ -69,7 +75,7 @@ class RobotView:
         if mesh is None:
             return None
         rgb = self.model.geom_rgba[geom, :3].astype(float)
-        handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=tuple(rgb), opacity=opacity,
+        handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=rgb255(rgb), opacity=opacity,
                                        position=pos, wxyz=quat, cast_shadow=opacity is None)  # fmt: skip
         if opacity is None:
             self._meshes.append((handle, rgb))
@@ -111,7 +117,7 @@ class RobotView:
         self._tint_level = level
         a = level / TINT_LEVELS
         for handle, rgb in self._meshes:
-            handle.color = tuple((1 - a) * rgb + a * WARNING_RGB)
+            handle.color = rgb255((1 - a) * rgb + a * WARNING_RGB)
         return True
 
 

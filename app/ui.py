@@ -102,7 +102,8 @@ def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilo
             f"**passivity** {'active' if c.passivity_active else 'inactive'}",
             f"**QP** {c.qp_status}{' (fallback torque)' if c.fallback else ''}; fallbacks {stats.fallbacks}",
         ]  # fmt: skip
-    lines.append(f"ticks {stats.ticks}, dropped {stats.dropped_ticks}, divergence resets {stats.resets}"
+    errors = f", **step errors {stats.errors}**" if stats.errors else ""
+    lines.append(f"ticks {stats.ticks}, dropped {stats.dropped_ticks}, divergence resets {stats.resets}{errors}"
                  f"{'  ·  **recording**' if recording else ''}")  # fmt: skip
     return "  \n".join(lines)
 
@@ -134,8 +135,8 @@ class ControlPanel:
         goal = self.loop.goal
         self.gizmo = scene.add_transform_controls("/goal", scale=0.25, position=goal.p, wxyz=quat_from_matrix(goal.R))
         self.gizmo.on_update(lambda _event: self.on_gizmo_moved())
-        self.server.initial_camera.position = (1.9, -0.9, 1.2)
-        self.server.initial_camera.look_at = (0.1, 0.45, 0.35)
+        self.server.initial_camera.position = (0.75, -1.35, 1.0)
+        self.server.initial_camera.look_at = (0.15, 0.6, 0.35)
 
     def _build_gui(self, rerun_url: str | None) -> None:
         gui = self.server.gui
@@ -148,7 +149,8 @@ class ControlPanel:
             (uplot.Series(label="t (s)"), uplot.Series(label="μ", stroke="#28aa5a", width=2, scale="mu"),
              uplot.Series(label="ε", stroke="#dc2828", width=1, scale="mu"),
              uplot.Series(label="V", stroke="#4287f5", width=2, scale="V")),
-            scales={"x": uplot.Scale(time=False), "mu": uplot.Scale(auto=True), "V": uplot.Scale(auto=True)},
+            scales={"x": uplot.Scale(time=False), "mu": uplot.Scale(auto=False, range=(0.0, 0.12)),
+                    "V": uplot.Scale(auto=True)},
             axes=(uplot.Axis(), uplot.Axis(scale="mu", label="μ"), uplot.Axis(scale="V", side=1, label="V (J)")),
             title="μ and V, last 10 s", aspect=2.0,
         )  # fmt: skip
