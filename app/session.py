@@ -15,7 +15,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers import (
-    Command, Goal, Params, ReferenceState, RobotModel, Terms, check_controller, make_controller, nominal_input,
+    Command,
+    Goal,
+    Params,
+    ReferenceState,
+    RobotModel,
+    Terms,
+    check_controller,
+    make_controller,
+    nominal_input,
 )  # fmt: skip
 from controllers.base import Controller
 

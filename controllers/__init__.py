@@ -10,7 +10,7 @@ import numpy as np
 
 from .base import Command, Controller
 from .damped_ls import DampedLeastSquares
-from .params import CONTROLLER_NAMES, Params, ParamError, check_controller
+from .params import CONTROLLER_NAMES, ParamError, Params, check_controller
 from .passivity import storage, task_error
 from .proposed import Proposed
 from .qp import QpSolver

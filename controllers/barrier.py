@@ -7,7 +7,7 @@ h = μ − ε, ḣ = J_μ v, ḧ = J_μ q̈ + J̇_μ v. Requiring ḧ ≥ −α�
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -15,8 +15,7 @@ from .params import Params
 from .robot import Terms
 
 
-@dataclass(frozen=True, slots=True)
-class BarrierRow:
+class BarrierRow(NamedTuple):
     """a · q̈ ≥ b, and the barrier value h = μ − ε."""
 
     a: np.ndarray  # (nv,) J_μ
@@ -27,6 +26,5 @@ class BarrierRow:
 def manipulability_row(terms: Terms, params: Params) -> BarrierRow:
     """The ECBF row at this tick."""
     h = terms.mu - params.epsilon
-    hdot = float(terms.J_mu @ terms.v)
-    b = -float(terms.Jdot_mu @ terms.v) - params.alpha1 * h - params.alpha2 * hdot
+    b = -terms.Jdot_mu_v - params.alpha1 * h - params.alpha2 * terms.mu_dot
     return BarrierRow(a=terms.J_mu, b=b, h=h)

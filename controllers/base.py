@@ -9,22 +9,22 @@ failed QP into the documented fallback torque.
 
 from __future__ import annotations
 
+import math
+import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from .barrier import BarrierRow, manipulability_row
 from .params import Params
-from .passivity import TaskError, VdotRow, task_error, vdot_row
+from .passivity import TaskError, task_error
 from .qp import QpSolution
 from .reference import ReferenceState
 from .robot import Terms
 
 
-@dataclass(frozen=True, slots=True)
-class Command:
+class Command(NamedTuple):
     """What one controller step decided, and why. Torques N·m, V in J, V̇ in W, times in s."""
 
     controller: str
@@ -39,7 +39,8 @@ class Command:
     h: float  # barrier value μ − ε
     cbf_active: bool  # the ECBF row binds at the solution
     passivity_active: bool  # the V̇ ≤ 0 row binds at the solution
-    solve_time_s: float  # QP build + solve time (0 for closed-form laws)
+    build_time_s: float  # from the step's start to the QP solve: task error, barrier row, QP data (0 without QP)
+    solve_time_s: float  # QP input check + piqp setup + solve (0 for closed-form laws)
 
 
 class Decision(NamedTuple):
@@ -60,40 +61,34 @@ class Controller(ABC):
 
     def step(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Command:
         """Decide τ and u_r at this tick. Never raises on a solver failure: it falls back (see `fallback`)."""
+        start = time.perf_counter()
         err = task_error(terms, reference, params)
         barrier = manipulability_row(terms, params)
-        vrow = vdot_row(terms, err)
-        decision = self._control(terms, err, vrow, barrier, u_nom, params)
-        failed = decision.qp is not None and not decision.qp.solved
-        if failed or not np.all(np.isfinite(decision.tau)):
-            decision = fallback(terms, u_nom, params, decision.qp)
+        decision = self._control(terms, err, barrier, u_nom, params)
         qp = decision.qp
+        use_fallback = (qp is not None and not qp.solved) or not math.isfinite(decision.tau.sum())
+        if use_fallback:
+            decision = fallback(terms, u_nom, params, qp)
         return Command(
             controller=self.name,
             tau=decision.tau,
             u_r=decision.u_r,
             qdd=decision.qdd,
-            fallback=failed,
+            fallback=use_fallback,
             qp_status=qp.status if qp is not None else "none",
             V=err.V,
-            Vdot=vrow(decision.qdd, decision.u_r),
+            Vdot=err.vdot(decision.qdd, decision.u_r),
             mu=terms.mu,
             h=barrier.h,
             cbf_active=decision.cbf_active,
             passivity_active=decision.passivity_active,
+            build_time_s=qp.started_at - start if qp is not None else 0.0,
             solve_time_s=qp.solve_time_s if qp is not None else 0.0,
         )
 
     @abstractmethod
-    def _control(
-        self,
-        terms: Terms,
-        err: TaskError,
-        vrow: VdotRow,
-        barrier: BarrierRow,
-        u_nom: np.ndarray,
-        params: Params,
-    ) -> Decision:
+    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
+                 params: Params) -> Decision:  # fmt: skip
         """τ, the q̈ it produces, u_r, and the QP outcome if any."""
 
 
@@ -104,14 +99,14 @@ def fallback(terms: Terms, u_nom: np.ndarray, params: Params, qp: QpSolution | N
     reports `fallback=True` and the run counts it.
     """
     tau = terms.g - params.d_fallback * terms.v
-    return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=np.array(u_nom, dtype=float), qp=qp)
+    return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=u_nom, qp=qp)
 
 
 def inverse_dynamics(terms: Terms, qdd: np.ndarray) -> np.ndarray:
     """τ = M q̈ + C v + g."""
-    return terms.M @ qdd + terms.C @ terms.v + terms.g
+    return terms.M @ qdd + terms.nle
 
 
 def forward_dynamics(terms: Terms, tau: np.ndarray) -> np.ndarray:
     """q̈ = M⁻¹ (τ − C v − g)."""
-    return terms.solve_M(tau - terms.C @ terms.v - terms.g)
+    return terms.Minv @ (tau - terms.nle)

@@ -18,7 +18,7 @@ import numpy as np
 from .barrier import BarrierRow
 from .base import Controller, Decision, inverse_dynamics
 from .params import Params
-from .passivity import TaskError, VdotRow, kd_vector
+from .passivity import TaskError, kd_vector
 from .robot import Terms
 
 
@@ -28,13 +28,12 @@ class DampedLeastSquares(Controller):
     def __init__(self, posture: np.ndarray) -> None:
         self.posture = np.array(posture, dtype=float)
 
-    def _control(
-        self, terms: Terms, err: TaskError, vrow: VdotRow, barrier: BarrierRow, u_nom: np.ndarray, params: Params
-    ) -> Decision:
+    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
+                 params: Params) -> Decision:  # fmt: skip
         J, delta, eye6 = terms.J, params.delta, np.eye(6)
         Jbar_delta = terms.solve_M(J.T) @ np.linalg.inv(terms.Lambda_inv + delta * eye6)
         a_des = u_nom - terms.Q @ (Jbar_delta @ err.xdot) - terms.Lambda_inv @ (err.e + kd_vector(params) * err.xdot)
         J_pinv = J.T @ np.linalg.inv(J @ J.T + delta * eye6)
         qdd0 = -params.k_posture * (terms.q - self.posture) - params.d_null * terms.v
         qdd = J_pinv @ (a_des - terms.Jdot_v) + qdd0 - J_pinv @ (J @ qdd0)
-        return Decision(tau=inverse_dynamics(terms, qdd), qdd=qdd, u_r=np.array(u_nom, dtype=float), qp=None)
+        return Decision(tau=inverse_dynamics(terms, qdd), qdd=qdd, u_r=u_nom, qp=None)

@@ -7,62 +7,24 @@
 and the task-force residual r = J̄ᵀτ − f_des with τ = M q̈ + C v + g eliminated:
 
     r(q̈, u_r) = Λ (J q̈ + J̇ v − u_r) + Λ Q J̄ x̃̇ + e + K_D x̃̇,   so r = 0 ⇒ V̇ = −x̃̇ᵀ K_D x̃̇.
+
+All of it is computed in one compiled kernel per tick (`_task_error`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from .jit import kernel
 from .params import Params
 from .reference import ReferenceState
 from .robot import Terms
 
 
-@dataclass(frozen=True, slots=True)
-class TaskError:
-    """Errors of the tool relative to the reference, and the affine pieces V̇ and r are built from."""
-
-    xdot: np.ndarray  # (6,) x̃̇ = ξ − ξ_r
-    p: np.ndarray  # (3,) p̃, m
-    R: np.ndarray  # (3, 3) R̃ = R R_rᵀ
-    e: np.ndarray  # (6,) [K_p p̃; k_R e_R], N and N·m
-    V: float  # storage, J
-    Lambda_xdot: np.ndarray  # (6,) Λ x̃̇
-    drift: np.ndarray  # (6,) Λ (J̇ v + Q J̄ x̃̇): the part of Λ x̃̈ + ΛQJ̄x̃̇ that does not depend on q̈, u_r
-
-
-def vee_skew(A: np.ndarray) -> np.ndarray:
-    """vee(A − Aᵀ) for a 3×3 matrix."""
-    return np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
-
-
-def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
-    """x̃̇, p̃, R̃, e and V at this tick."""
-    xdot = terms.xi - ref.xi
-    p_err = terms.p - ref.p
-    R_err = terms.R @ ref.R.T
-    e = np.concatenate([params.kp_lin * p_err, params.k_R * vee_skew(R_err)])
-    Lambda_xdot = terms.Lambda @ xdot
-    V = 0.5 * xdot @ Lambda_xdot + 0.5 * params.kp_lin * p_err @ p_err + params.k_R * (3.0 - np.trace(R_err))
-    drift = terms.Lambda @ (terms.Jdot_v + terms.Q @ (terms.Jbar @ xdot))
-    return TaskError(xdot=xdot, p=p_err, R=R_err, e=e, V=float(V), Lambda_xdot=Lambda_xdot, drift=drift)
-
-
-def storage(terms: Terms, ref: ReferenceState, params: Params) -> float:
-    """V at this tick."""
-    return task_error(terms, ref, params).V
-
-
-def kd_vector(params: Params) -> np.ndarray:
-    """Diagonal of K_D, (6,)."""
-    return np.array([params.kd_lin] * 3 + [params.kd_ang] * 3)
-
-
-@dataclass(frozen=True, slots=True)
-class VdotRow:
-    """V̇ = a_qdd · q̈ + a_ur · u_r + b."""
+class VdotRow(NamedTuple):
+    """V̇ = a_qdd · q̈ + a_ur · u_r + b, in W."""
 
     a_qdd: np.ndarray  # (nv,) x̃̇ᵀ Λ J
     a_ur: np.ndarray  # (6,) −x̃̇ᵀ Λ
@@ -72,28 +34,60 @@ class VdotRow:
         return float(self.a_qdd @ qdd + self.a_ur @ u_r + self.b)
 
 
-def vdot_row(terms: Terms, err: TaskError) -> VdotRow:
-    """V̇ as an affine function of (q̈, u_r)."""
-    return VdotRow(
-        a_qdd=err.Lambda_xdot @ terms.J,
-        a_ur=-err.Lambda_xdot,
-        b=float(err.xdot @ (err.drift + err.e)),
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class Residual:
-    """r = A_qdd q̈ + A_ur u_r + r0, the task-force residual in N / N·m."""
+class Residual(NamedTuple):
+    """r = A_qdd q̈ + A_ur u_r + r0, the task-force residual in N / N·m; A_ur = −Λ."""
 
     A_qdd: np.ndarray  # (6, nv) Λ J
     A_ur: np.ndarray  # (6, 6) −Λ
     r0: np.ndarray  # (6,) Λ J̇ v + Λ Q J̄ x̃̇ + e + K_D x̃̇
 
 
-def residual(terms: Terms, err: TaskError, params: Params) -> Residual:
-    """The task-force residual as an affine function of (q̈, u_r)."""
-    return Residual(
-        A_qdd=terms.Lambda @ terms.J,
-        A_ur=-terms.Lambda,
-        r0=err.drift + err.e + kd_vector(params) * err.xdot,
-    )
+class TaskError(NamedTuple):
+    """Errors of the tool relative to the reference, V, and the affine forms of V̇ and r."""
+
+    xdot: np.ndarray  # (6,) x̃̇ = ξ − ξ_r
+    e: np.ndarray  # (6,) [K_p p̃; k_R e_R], N and N·m
+    V: float  # storage, J
+    vdot: VdotRow
+    residual: Residual
+
+
+def kd_vector(params: Params) -> np.ndarray:
+    """Diagonal of K_D, (6,)."""
+    return np.array([params.kd_lin] * 3 + [params.kd_ang] * 3)
+
+
+def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
+    """x̃̇, e, V and the affine V̇ and r at this tick."""
+    xdot, e, V, a_qdd, a_ur, b, A_qdd, A_ur, r0 = _task_error(
+        terms.xi, terms.p, terms.R, ref.xi, ref.p, ref.R, terms.Lambda, terms.J, terms.Jdot_v, terms.Q, terms.Jbar,
+        params.kp_lin, params.k_R, params.kd_lin, params.kd_ang,
+    )  # fmt: skip
+    return TaskError(xdot=xdot, e=e, V=V, vdot=VdotRow(a_qdd, a_ur, b),
+                     residual=Residual(A_qdd, A_ur, r0))  # fmt: skip
+
+
+def storage(terms: Terms, ref: ReferenceState, params: Params) -> float:
+    """V at this tick."""
+    return task_error(terms, ref, params).V
+
+
+@kernel
+def _task_error(xi, p, R, ref_xi, ref_p, ref_R, Lambda, J, Jdot_v, Q, Jbar, kp, k_R, kd_lin, kd_ang):  # noqa: ANN001, ANN202
+    xdot = xi - ref_xi
+    p_err = p - ref_p
+    R_err = R @ ref_R.T
+    e = np.empty(6)
+    e[:3] = kp * p_err
+    e[3] = k_R * (R_err[2, 1] - R_err[1, 2])  # k_R vee(R̃ − R̃ᵀ)
+    e[4] = k_R * (R_err[0, 2] - R_err[2, 0])
+    e[5] = k_R * (R_err[1, 0] - R_err[0, 1])
+    Lambda_xdot = Lambda @ xdot
+    V = 0.5 * (xdot @ Lambda_xdot) + 0.5 * kp * (p_err @ p_err) + k_R * (3.0 - np.trace(R_err))
+    drift = Lambda @ (Jdot_v + Q @ (Jbar @ xdot))  # Λ (J̇ v + Q J̄ x̃̇)
+    kd_xdot = xdot.copy()
+    kd_xdot[:3] *= kd_lin
+    kd_xdot[3:] *= kd_ang
+    A_qdd = Lambda @ J
+    return (xdot, e, V, Lambda_xdot @ J, -Lambda_xdot, xdot @ (drift + e), A_qdd, -Lambda,
+            drift + e + kd_xdot)  # fmt: skip

@@ -1,8 +1,8 @@
 """The proposed QP (paper eq. 13): the reference input u_r is a decision variable.
 
     min_{q̈, u_r}  w₁ ‖u_r − u_nom‖² + w₂ ‖r(q̈, u_r)‖² + w_q ‖q̈ + K_q v‖²
-    s.t.          V̇(q̈, u_r) ≤ 0                                (passivity)
-                  J_μ q̈ ≥ −J̇_μ v − α₁ h − α₂ ḣ                 (manipulability ECBF)
+    s.t.          J_μ q̈ ≥ −J̇_μ v − α₁ h − α₂ ḣ                 (manipulability ECBF)
+                  V̇(q̈, u_r) ≤ 0                                (passivity)
 
 Always feasible (paper Prop. 2): u_r alone can make V̇ ≤ 0 while q̈ satisfies the barrier. The V̇ row is
 proportional to x̃̇, so it is divided by ‖x̃̇‖ (V̇ ≤ 0 is invariant to positive scaling) and dropped below
@@ -11,14 +11,19 @@ a tiny ‖x̃̇‖, where it reads 0 ≤ 0 and would only feed round-off to the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .barrier import BarrierRow
 from .base import Controller, Decision, inverse_dynamics
+from .jit import kernel
 from .params import Params
-from .passivity import TaskError, VdotRow, residual
-from .qp import Constraint, Objective, QpSolver, least_squares
+from .passivity import TaskError
+from .qp import QpSolver
 from .robot import Terms
+
+ACTIVE_MULTIPLIER = 1e-8  # a row whose multiplier exceeds this binds at the solution
 
 
 class Proposed(Controller):
@@ -27,36 +32,57 @@ class Proposed(Controller):
     def __init__(self, solver: QpSolver | None = None) -> None:
         self.solver = solver or QpSolver()
 
-    def _control(
-        self, terms: Terms, err: TaskError, vrow: VdotRow, barrier: BarrierRow, u_nom: np.ndarray, params: Params
-    ) -> Decision:
-        nv = terms.J.shape[1]
-        res = residual(terms, err, params)
-        task = least_squares(np.hstack([res.A_qdd, res.A_ur]), res.r0, params.w2)
-        P = task.P.copy()
-        c = task.c.copy()
-        P[:nv, :nv] += 2.0 * params.w_q * np.eye(nv)
-        c[:nv] += 2.0 * params.w_q * params.K_q * terms.v
-        P[nv:, nv:] += 2.0 * params.w1 * np.eye(6)
-        c[nv:] -= 2.0 * params.w1 * u_nom
-        rows = [Constraint(G=np.concatenate([-barrier.a, np.zeros(6)])[None, :], h=np.array([-barrier.b]))]
-        speed = float(np.linalg.norm(err.xdot))
-        with_vdot = speed > params.vdot_row_min_speed
-        if with_vdot:
-            G = np.concatenate([vrow.a_qdd, vrow.a_ur]) / speed
-            rows.append(Constraint(G=G[None, :], h=np.array([-vrow.b / speed])))
-        qp = self.solver.solve(Objective(P, c), rows)
+    def problem(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
+                params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """The QP as data over x = (q̈, u_r): P (13, 13), c (13,), G (m, 13), h (m,) with G x ≤ h; row 0 is the
+        ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0."""
+        speed = math.sqrt(err.xdot @ err.xdot)
+        res, vdot = err.residual, err.vdot
+        return _qp_data(
+            res.A_qdd, res.A_ur, res.r0, terms.v, u_nom, params.w1, params.w2, params.w_q, params.K_q,
+            barrier.a, barrier.b, vdot.a_qdd, vdot.a_ur, vdot.b, speed if speed > params.vdot_row_min_speed else 0.0,
+        )  # fmt: skip
+
+    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
+                 params: Params) -> Decision:  # fmt: skip
+        nv = terms.v.shape[0]
+        qp = self.solver.solve_stacked(*self.problem(terms, err, barrier, u_nom, params))
         if not qp.solved:
-            return Decision(tau=terms.g, qdd=np.zeros(nv), u_r=np.array(u_nom, dtype=float), qp=qp)
+            return Decision(tau=terms.g, qdd=np.zeros(nv), u_r=u_nom, qp=qp)
         qdd, u_r = qp.x[:nv], qp.x[nv:]
         return Decision(
             tau=inverse_dynamics(terms, qdd),
             qdd=qdd,
             u_r=u_r,
             qp=qp,
-            cbf_active=bool(qp.duals[0] > _ACTIVE),
-            passivity_active=bool(with_vdot and qp.duals[1] > _ACTIVE),
+            cbf_active=bool(qp.duals[0] > ACTIVE_MULTIPLIER),
+            passivity_active=bool(qp.duals.shape[0] > 1 and qp.duals[1] > ACTIVE_MULTIPLIER),
         )
 
 
-_ACTIVE = 1e-8  # a multiplier above this marks a binding row
+@kernel
+def _qp_data(A_qdd, A_ur, r0, v, u_nom, w1, w2, w_q, K_q, a_cbf, b_cbf, a_qdd, a_ur, b_vdot, speed):  # noqa: ANN001, ANN202
+    """P, c, G, h over x = (q̈, u_r); the V̇ row (divided by ‖x̃̇‖ = speed) only when speed > 0."""
+    nv = v.shape[0]
+    n = nv + 6
+    A = np.empty((6, n))  # r = A x + r0
+    A[:, :nv] = A_qdd
+    A[:, nv:] = A_ur
+    P = 2.0 * w2 * (A.T @ A)
+    c = 2.0 * w2 * (A.T @ r0)
+    for i in range(nv):  # w_q ‖q̈ + K_q v‖²
+        P[i, i] += 2.0 * w_q
+        c[i] += 2.0 * w_q * K_q * v[i]
+    for i in range(6):  # w₁ ‖u_r − u_nom‖²
+        P[nv + i, nv + i] += 2.0 * w1
+        c[nv + i] -= 2.0 * w1 * u_nom[i]
+    m = 2 if speed > 0.0 else 1
+    G = np.zeros((m, n))
+    h = np.empty(m)
+    G[0, :nv] = -a_cbf  # J_μ q̈ ≥ b  ⇔  −J_μ q̈ ≤ −b
+    h[0] = -b_cbf
+    if speed > 0.0:
+        G[1, :nv] = a_qdd / speed
+        G[1, nv:] = a_ur / speed
+        h[1] = -b_vdot / speed
+    return P, c, G, h

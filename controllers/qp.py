@@ -11,11 +11,12 @@ of P is read by piqp, so P is passed symmetric.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import piqp
+
+from .jit import kernel
 
 
 class Objective(NamedTuple):
@@ -37,16 +38,16 @@ def least_squares(A: np.ndarray, b: np.ndarray, weight: float) -> Objective:
     return Objective(P=2.0 * weight * (A.T @ A), c=2.0 * weight * (A.T @ b))
 
 
-@dataclass(frozen=True, slots=True)
-class QpSolution:
+class QpSolution(NamedTuple):
     """Outcome of one solve. `x` is None unless `solved`."""
 
     x: np.ndarray | None
     status: str  # piqp's status name, or "invalid_input" when the inputs were refused
     solved: bool
     iterations: int
-    solve_time_s: float
+    solve_time_s: float  # input check + piqp setup + solve
     duals: np.ndarray | None  # (rows,) multipliers of G x ≤ h, ≥ 0
+    started_at: float  # time.perf_counter() when the solve began (lets callers time their QP build)
 
 
 class QpSolver:
@@ -54,54 +55,57 @@ class QpSolver:
 
     def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10, max_iter: int = 100) -> None:
         self._settings = (eps_abs, eps_rel, max_iter)
-        self._solvers: dict[tuple[int, int], piqp.DenseSolver] = {}
+        self._solvers: dict[tuple[int, int], tuple[piqp.DenseSolver, np.ndarray]] = {}
         self.eps_abs = eps_abs
 
-    def _solver(self, n: int, m: int) -> piqp.DenseSolver:
-        solver = self._solvers.get((n, m))
-        if solver is None:
-            solver = piqp.DenseSolver()
-            eps_abs, eps_rel, max_iter = self._settings
-            solver.settings.eps_abs = eps_abs
-            solver.settings.eps_rel = eps_rel
-            solver.settings.max_iter = max_iter
-            self._solvers[(n, m)] = solver
-        return solver
+    def _new_solver(self, n: int, m: int) -> tuple[piqp.DenseSolver, np.ndarray]:
+        """A solver for n variables and m rows, and its lower bounds (−∞: the rows are one-sided)."""
+        solver = piqp.DenseSolver()
+        eps_abs, eps_rel, max_iter = self._settings
+        solver.settings.eps_abs = eps_abs
+        solver.settings.eps_rel = eps_rel
+        solver.settings.max_iter = max_iter
+        entry = self._solvers[(n, m)] = (solver, np.full(m, -np.inf))
+        return entry
 
     def solve(self, objective: Objective, constraints: list[Constraint]) -> QpSolution:
         """Minimise the objective subject to all constraint rows."""
-        start = time.perf_counter()
         P, c = objective
         n = c.shape[0]
         G = np.vstack([con.G.reshape(-1, n) for con in constraints]) if constraints else np.zeros((0, n))
         h = np.concatenate([np.atleast_1d(con.h) for con in constraints]) if constraints else np.zeros(0)
-        if not _valid(P, c, G, h, n):
-            return QpSolution(None, "invalid_input", False, 0, time.perf_counter() - start, None)
-        solver = self._solver(n, G.shape[0])
-        if G.shape[0]:
-            solver.setup(
-                np.asfortranarray(P), c, G=np.asfortranarray(G), h_l=np.full(G.shape[0], -np.inf), h_u=h
-            )
+        return self.solve_stacked(P, c, G, h)
+
+    def solve_stacked(self, P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray) -> QpSolution:
+        """The same with the rows already stacked: P (n, n) symmetric, c (n,), G (m, n), h (m,)."""
+        start = time.perf_counter()
+        n, m = c.shape[0], h.shape[0]
+        if not (P.shape == (n, n) and G.shape == (m, n) and _all_finite(P, c, G, h)):
+            return QpSolution(None, "invalid_input", False, 0, time.perf_counter() - start, None, start)
+        solver, no_lower_bound = self._solvers.get((n, m)) or self._new_solver(n, m)
+        # piqp reads column-major P and G: P is symmetric, so its transpose view is the same matrix.
+        if m:
+            solver.setup(P.T, c, G=np.asfortranarray(G), h_l=no_lower_bound, h_u=h)
         else:
-            solver.setup(np.asfortranarray(P), c)
+            solver.setup(P.T, c)
         status = solver.solve()
-        solved = status == piqp.PIQP_SOLVED
         result = solver.result
-        x = np.array(result.x) if solved and np.all(np.isfinite(result.x)) else None
+        solved = status == piqp.PIQP_SOLVED
         return QpSolution(
-            x=x,
-            status=status.name.removeprefix("PIQP_").lower(),
-            solved=x is not None,
-            iterations=int(result.info.iter),
-            solve_time_s=time.perf_counter() - start,
-            duals=np.array(result.z_u) if x is not None and G.shape[0] else None,
+            result.x.copy() if solved else None,  # result.x is a view into the solver's memory
+            _STATUS_NAMES.get(status) or status.name.removeprefix("PIQP_").lower(),
+            solved,
+            result.info.iter,
+            time.perf_counter() - start,
+            result.z_u.copy() if solved and m else None,
+            start,
         )
 
 
-def _valid(P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray, n: int) -> bool:
-    return (
-        P.shape == (n, n)
-        and c.shape == (n,)
-        and G.shape == (h.shape[0], n)
-        and bool(np.isfinite(P).all() and np.isfinite(c).all() and np.isfinite(G).all() and np.isfinite(h).all())
-    )
+_STATUS_NAMES = {s: s.name.removeprefix("PIQP_").lower() for s in (piqp.PIQP_SOLVED, piqp.PIQP_MAX_ITER_REACHED,
+                 piqp.PIQP_PRIMAL_INFEASIBLE, piqp.PIQP_DUAL_INFEASIBLE, piqp.PIQP_NUMERICS)}  # fmt: skip
+
+
+@kernel
+def _all_finite(P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray) -> bool:
+    return bool(np.isfinite(P).all() and np.isfinite(c).all() and np.isfinite(G).all() and np.isfinite(h).all())

@@ -6,13 +6,13 @@ State X_r = (R_r, p_r) with world-aligned twist ξ_r = (v_r, ω_r); input u_r = 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 
-@dataclass(frozen=True, slots=True)
-class ReferenceState:
+class ReferenceState(NamedTuple):
     """Pose and twist of the reference. Shapes: R (3, 3), p (3,), xi (6,) = [v_r; ω_r]."""
 
     R: np.ndarray

@@ -1,7 +1,9 @@
 """The controller's model of the arm: pinocchio built from the MJCF, one `Terms` snapshot per tick.
 
 Everything a controller needs at (q, v) is computed once in `RobotModel.terms` and handed over as an
-immutable record, so the controllers never call pinocchio themselves.
+immutable record, so the controllers never call pinocchio themselves. The pinocchio calls fill one
+`pin.Data`; the small dense algebra that follows (task-space inertia, manipulability and its derivatives)
+runs in one compiled kernel (`_task_space`), since at 7 joints numpy's per-call overhead would dominate.
 
 Conventions: J is the 6×nv Jacobian of the tool frame in LOCAL_WORLD_ALIGNED, rows [linear; angular];
 twists ξ = J v are world-aligned and taken at the tool point.
@@ -9,18 +11,19 @@ twists ξ = J v are world-aligned and taken at the tool point.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
+
+from .jit import kernel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
 
 
-@dataclass(frozen=True, slots=True)
-class Terms:
+class Terms(NamedTuple):
     """Model quantities at one state (q, v). Shapes: nv = 7 joints, 6 task coordinates."""
 
     q: np.ndarray  # (nv,) joint positions, rad
@@ -28,6 +31,7 @@ class Terms:
     M: np.ndarray  # (nv, nv) joint-space inertia
     C: np.ndarray  # (nv, nv) Christoffel-consistent Coriolis matrix (Ṁ − 2C skew)
     g: np.ndarray  # (nv,) gravity torque
+    nle: np.ndarray  # (nv,) C v + g
     J: np.ndarray  # (6, nv) tool Jacobian, world-aligned, [linear; angular]
     Jdot: np.ndarray  # (6, nv) time derivative of J along v
     Jdot_v: np.ndarray  # (6,) J̇ v
@@ -37,15 +41,17 @@ class Terms:
     mu: float  # manipulability sqrt(det(J Jᵀ))
     J_mu: np.ndarray  # (nv,) ∂μ/∂q
     Jdot_mu: np.ndarray  # (nv,) d/dt ∂μ/∂q along v
-    M_chol: tuple  # Cholesky factor of M, for scipy.linalg.cho_solve
+    mu_dot: float  # μ̇ = J_μ v
+    Jdot_mu_v: float  # J̇_μ v
+    Minv: np.ndarray  # (nv, nv) M⁻¹ (pinocchio's ABA-based computeMinverse)
     Lambda: np.ndarray  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹
     Lambda_inv: np.ndarray  # (6, 6) J M⁻¹ Jᵀ
     Jbar: np.ndarray  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
     Q: np.ndarray  # (6, nv) J M⁻¹ C − J̇
 
     def solve_M(self, rhs: np.ndarray) -> np.ndarray:
-        """M⁻¹ rhs by the cached Cholesky factor."""
-        return scipy.linalg.cho_solve(self.M_chol, rhs, check_finite=False)
+        """M⁻¹ rhs."""
+        return self.Minv @ rhs
 
 
 class ModelError(ValueError):
@@ -85,31 +91,43 @@ class RobotModel:
         """All model quantities at (q, v), computed once."""
         q = np.array(q, dtype=float)
         v = np.array(v, dtype=float)
-        m, d, fid = self.model, self._data, self._fid
-        pin.computeAllTerms(m, d, q, v)  # M (upper triangle), nle, joint Jacobians, placements
-        M = np.triu(d.M) + np.triu(d.M, 1).T
-        C = pin.computeCoriolisMatrix(m, d, q, v).copy()
-        g = pin.computeGeneralizedGravity(m, d, q).copy()
-        pin.updateFramePlacement(m, d, fid)
-        J = pin.getFrameJacobian(m, d, fid, _LWA)
-        pin.computeJointJacobiansTimeVariation(m, d, q, v)
-        Jdot = pin.getFrameJacobianTimeVariation(m, d, fid, _LWA)
-        pose = d.oMf[fid]
-        mu, J_mu = self._mu_gradient(d, J)
-        Jdot_mu = self._mu_gradient_rate(q, v)
-
-        M_chol = scipy.linalg.cho_factor(M, check_finite=False)
-        Minv_JT = scipy.linalg.cho_solve(M_chol, J.T, check_finite=False)
-        Lambda_inv = J @ Minv_JT
-        Lambda = _spd_inverse(Lambda_inv)
-        Jbar = Minv_JT @ Lambda
-        Q = J @ scipy.linalg.cho_solve(M_chol, C, check_finite=False) - Jdot
+        d = self._data
+        J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)
+        M, Minv, Lambda, Lambda_inv, Jbar, Q, mu, J_mu, Jdot_mu = _task_space(
+            d.M, d.Minv, d.C, J, Jdot, H, J1, H1, h, self._hessian_order == "F"
+        )
+        pose = d.oMf[self._fid]
         return Terms(
-            q=q, v=v, M=M, C=C, g=g, J=J, Jdot=Jdot, Jdot_v=Jdot @ v,
-            R=pose.rotation.copy(), p=pose.translation.copy(), xi=J @ v,
-            mu=mu, J_mu=J_mu, Jdot_mu=Jdot_mu, M_chol=M_chol,
-            Lambda=Lambda, Lambda_inv=Lambda_inv, Jbar=Jbar, Q=Q,
+            q=q, v=v, M=M, C=d.C.copy(), g=d.g.copy(), nle=d.nle.copy(), J=J, Jdot=Jdot, Jdot_v=Jdot @ v,
+            R=pose.rotation.copy(), p=pose.translation.copy(), xi=J @ v, mu=mu, J_mu=J_mu, Jdot_mu=Jdot_mu,
+            mu_dot=float(J_mu @ v), Jdot_mu_v=float(Jdot_mu @ v), Minv=Minv, Lambda=Lambda, Lambda_inv=Lambda_inv, Jbar=Jbar, Q=Q,
         )  # fmt: skip
+
+    def pinocchio_pass(self, q: np.ndarray, v: np.ndarray) -> tuple:
+        """Every pinocchio call one tick needs (the benchmark's floor times exactly this).
+
+        Fills the main Data (M, M⁻¹, C, g, nle, placements) and returns the tool's J, J̇ and kinematic
+        Hessian H at q, and J1, H1 at q + h v: J̇_μ is the forward difference of ∂μ/∂q along v over 1e-7 rad
+        in joint space (relative error ≈ 1e-7, stateless, no lag). h = 0 at rest.
+        """
+        m, d, d1, fid = self.model, self._data, self._data_fd, self._fid
+        pin.computeAllTerms(m, d, q, v)  # M, nle, g, joint Jacobians and placements
+        pin.computeCoriolisMatrix(m, d, q, v)  # C, and the Jacobians' time variation dJ
+        pin.computeMinverse(m, d, q)
+        pin.computeJointKinematicHessians(m, d)
+        pin.updateFramePlacement(m, d, fid)
+        speed = math.sqrt(v @ v)
+        h = 1e-7 / speed if speed > 0.0 else 0.0
+        pin.computeJointJacobians(m, d1, q + h * v)
+        pin.computeJointKinematicHessians(m, d1)
+        return (
+            pin.getFrameJacobian(m, d, fid, _LWA),
+            pin.getFrameJacobianTimeVariation(m, d, fid, _LWA),
+            pin.getFrameKinematicHessian(m, d, fid, _LWA),
+            pin.getFrameJacobian(m, d1, fid, _LWA),
+            pin.getFrameKinematicHessian(m, d1, fid, _LWA),
+            h,
+        )
 
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """Tool pose at q (forward kinematics only)."""
@@ -124,40 +142,6 @@ class RobotModel:
         return _mu(J)
 
     # -- manipulability and its derivatives -------------------------------------------------------
-
-    def _hessian(self, data: pin.Data) -> np.ndarray:
-        """H[a, i, k] = ∂J[a, i]/∂q_k, needs computeJointJacobians + computeJointKinematicHessians."""
-        raw = pin.getFrameKinematicHessian(self.model, data, self._fid, _LWA)
-        if self._hessian_order == "F":
-            return np.reshape(raw.ravel(order="C"), raw.shape, order="F")
-        return raw
-
-    def _mu_gradient(self, data: pin.Data, J: np.ndarray) -> tuple[float, np.ndarray]:
-        """μ and ∂μ/∂q_k = μ tr(∂J/∂q_k J†), J† = Jᵀ(JJᵀ)⁻¹, at the state already in `data`."""
-        pin.computeJointKinematicHessians(self.model, data)
-        H = self._hessian(data)
-        JJt = J @ J.T
-        mu = _mu(J)
-        try:
-            J_pinv_T = scipy.linalg.solve(JJt, J, assume_a="pos", check_finite=False)  # (J†)ᵀ
-        except (np.linalg.LinAlgError, ValueError):
-            J_pinv_T = np.linalg.pinv(J).T
-        # tr(∂J/∂q_k J†) = Σ_{a,i} H[a,i,k] J†[i,a]
-        return mu, mu * np.einsum("aik,ai->k", H, J_pinv_T)
-
-    def _mu_gradient_at(self, q: np.ndarray) -> np.ndarray:
-        d = self._data_fd
-        pin.computeJointJacobians(self.model, d, q)
-        J = pin.getFrameJacobian(self.model, d, self._fid, _LWA)
-        return self._mu_gradient(d, J)[1]
-
-    def _mu_gradient_rate(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """J̇_μ = d/dt ∂μ/∂q along v: a central difference in q along v (stateless, no lag)."""
-        speed = float(np.linalg.norm(v))
-        if speed == 0.0:
-            return np.zeros(self.nv)
-        h = 1e-5 / speed  # step of 1e-5 rad in joint space: truncation and round-off both ≈ 1e-10
-        return (self._mu_gradient_at(q + h * v) - self._mu_gradient_at(q - h * v)) / (2.0 * h)
 
     def _detect_hessian_order(self) -> str:
         """pinocchio 4.1 returns the kinematic Hessian's column-major buffer read in C order; find out
@@ -189,11 +173,103 @@ def _mu(J: np.ndarray) -> float:
     return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
 
+@kernel
+def _symmetric(upper: np.ndarray) -> np.ndarray:
+    """The symmetric matrix whose upper triangle pinocchio filled (its lower triangle is not defined)."""
+    n = upper.shape[0]
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            out[i, j] = out[j, i] = upper[i, j]
+    return out
+
+
+@kernel
+def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Lower Cholesky factor of a symmetric matrix; False if it is not numerically positive definite."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return L, False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    return L, True
+
+
+@kernel
+def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """X with L Lᵀ X = B, by forward and back substitution (B is (n, m))."""
+    n, m = B.shape
+    X = B.copy()
+    for c in range(m):
+        for i in range(n):
+            t = X[i, c]
+            for k in range(i):
+                t -= L[i, k] * X[k, c]
+            X[i, c] = t / L[i, i]
+        for i in range(n - 1, -1, -1):
+            t = X[i, c]
+            for k in range(i + 1, n):
+                t -= L[k, i] * X[k, c]
+            X[i, c] = t / L[i, i]
+    return X
+
+
+@kernel
 def _spd_inverse(A: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive (semi)definite matrix; pseudo-inverse once it is singular."""
-    try:
-        factor = scipy.linalg.cho_factor(A, check_finite=False)
-        inv = scipy.linalg.cho_solve(factor, np.eye(A.shape[0]), check_finite=False)
-    except np.linalg.LinAlgError:
-        inv = np.linalg.pinv(A, hermitian=True)
+    L, ok = _cholesky(A)
+    inv = _cho_solve(L, np.eye(A.shape[0])) if ok else np.linalg.pinv(A)
     return 0.5 * (inv + inv.T)
+
+
+@kernel
+def _mu_and_gradient(J: np.ndarray, H: np.ndarray, hessian_fortran: bool) -> tuple[float, np.ndarray]:
+    """μ = sqrt(det JJᵀ) and ∂μ/∂q_k = μ tr(∂J/∂q_k J†) = μ Σ_{a,i} ∂J[a,i]/∂q_k W[a,i], W = (JJᵀ)⁻¹J.
+
+    H is pinocchio's kinematic Hessian as returned; read in Fortran order, H[a, i, k] = ∂J[a, i]/∂q_k."""
+    rows, n = J.shape
+    L, ok = _cholesky(J @ J.T)
+    grad = np.zeros(n)
+    if not ok:  # rank-deficient J: μ = 0
+        return 0.0, grad
+    mu = 1.0
+    for a in range(rows):
+        mu *= L[a, a]  # det(JJᵀ) = Π L_aa²
+    W = _cho_solve(L, J)
+    flat = H.ravel()  # H is C-contiguous as pinocchio returns it
+    for k in range(n):
+        s = 0.0
+        for i in range(n):
+            for a in range(rows):
+                # Fortran reading: H[a, i, k] at a + rows (i + n k); C reading: (a n + i) n + k
+                s += flat[a + rows * (i + n * k) if hessian_fortran else (a * n + i) * n + k] * W[a, i]
+        grad[k] = mu * s
+    return mu, grad
+
+
+@kernel
+def _task_space(M_upper, Minv_upper, C, J, Jdot, H, J1, H1, h, hessian_fortran):  # noqa: ANN001, ANN202
+    """M, M⁻¹, Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, μ, ∂μ/∂q, and d/dt ∂μ/∂q as the
+    forward difference to (J1, H1), taken a step h along v (h = 0: at rest, the rate is 0)."""
+    M = _symmetric(M_upper)
+    Minv = _symmetric(Minv_upper)
+    Minv_JT = Minv @ J.T
+    Lambda_inv = J @ Minv_JT
+    Lambda_inv = 0.5 * (Lambda_inv + Lambda_inv.T)
+    Lambda = _spd_inverse(Lambda_inv)
+    Jbar = Minv_JT @ Lambda
+    Q = J @ (Minv @ C) - Jdot
+    mu, J_mu = _mu_and_gradient(J, H, hessian_fortran)
+    Jdot_mu = np.zeros_like(J_mu)
+    if h > 0.0:
+        Jdot_mu = (_mu_and_gradient(J1, H1, hessian_fortran)[1] - J_mu) / h
+    return M, Minv, Lambda, Lambda_inv, Jbar, Q, mu, J_mu, Jdot_mu

@@ -12,7 +12,8 @@ import numpy as np
 from .barrier import BarrierRow
 from .base import Controller, Decision, inverse_dynamics
 from .params import Params
-from .passivity import TaskError, VdotRow, residual
+from .passivity import TaskError
+from .proposed import ACTIVE_MULTIPLIER
 from .qp import Constraint, Objective, QpSolver, least_squares
 from .robot import Terms
 
@@ -23,20 +24,14 @@ class StandardQP(Controller):
     def __init__(self, solver: QpSolver | None = None) -> None:
         self.solver = solver or QpSolver()
 
-    def _control(
-        self, terms: Terms, err: TaskError, vrow: VdotRow, barrier: BarrierRow, u_nom: np.ndarray, params: Params
-    ) -> Decision:
-        res = residual(terms, err, params)
+    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
+                 params: Params) -> Decision:  # fmt: skip
+        res = err.residual
         task = least_squares(res.A_qdd, res.A_ur @ u_nom + res.r0, params.w2)
         joint = least_squares(np.eye(terms.J.shape[1]), params.K_q * terms.v, params.w_q)
         cbf = Constraint(G=-barrier.a[None, :], h=np.array([-barrier.b]))
         qp = self.solver.solve(Objective(task.P + joint.P, task.c + joint.c), [cbf])
-        u_r = np.array(u_nom, dtype=float)
         if not qp.solved:
-            return Decision(tau=terms.g, qdd=np.zeros_like(terms.v), u_r=u_r, qp=qp)
-        return Decision(
-            tau=inverse_dynamics(terms, qp.x), qdd=qp.x, u_r=u_r, qp=qp, cbf_active=bool(qp.duals[0] > _ACTIVE)
-        )
-
-
-_ACTIVE = 1e-8  # a multiplier above this marks a binding row
+            return Decision(tau=terms.g, qdd=np.zeros_like(terms.v), u_r=u_nom, qp=qp)
+        return Decision(tau=inverse_dynamics(terms, qp.x), qdd=qp.x, u_r=u_nom, qp=qp,
+                        cbf_active=bool(qp.duals[0] > ACTIVE_MULTIPLIER))  # fmt: skip

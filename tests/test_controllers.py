@@ -108,7 +108,7 @@ def test_failed_qp_falls_back(robot: RobotModel) -> None:
     """A NaN in the model never reaches piqp: the controller reports it and returns τ = g − d v."""
     q, v = NONSINGULAR[1]
     t = robot.terms(q, v)
-    broken = t.__class__(**{**{f: getattr(t, f) for f in t.__dataclass_fields__}, "J_mu": np.full(7, np.nan)})
+    broken = t._replace(J_mu=np.full(7, np.nan))
     ref = ReferenceState.at_rest(t.R, t.p)
     for name in ("standard_qp", "proposed"):
         cmd = make_controller(name, Q0_PAPER).step(broken, ref, np.zeros(6), PARAMS)

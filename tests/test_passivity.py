@@ -7,7 +7,7 @@ import numpy as np
 from app.scenarios import Q0_PAPER
 from app.sim import Sim
 from controllers import Goal, Params, ReferenceState, RobotModel
-from controllers.passivity import residual, task_error, vdot_row
+from controllers.passivity import task_error
 from controllers.reference import pose_error
 
 
@@ -28,7 +28,7 @@ def _vdot_mismatch(robot: RobotModel, dt: float, duration: float = 0.3) -> tuple
         u_r = np.array([0.5, -0.3, 0.2, 1.0, -0.5, 0.8]) * np.cos(5.0 * k * dt)
         err = task_error(t, ref, params)
         V.append(err.V)
-        Vdot.append(vdot_row(t, err)(t.solve_M(tau - t.C @ v - t.g), u_r))
+        Vdot.append(err.vdot(t.solve_M(tau - t.C @ v - t.g), u_r))
         sim.set_torque(tau)
         sim.step()
         ref = ref.integrate(u_r, dt)
@@ -55,12 +55,12 @@ def test_residual_zero_means_vdot_is_damping(robot: RobotModel) -> None:
     t = robot.terms(q, v)
     ref = ReferenceState(R=t.R, p=t.p + 0.05, xi=rng.standard_normal(6))
     err = task_error(t, ref, params)
-    res = residual(t, err, params)
+    res = err.residual
     u_r = rng.standard_normal(6)
     qdd = np.linalg.lstsq(res.A_qdd, -(res.A_ur @ u_r + res.r0), rcond=None)[0]
     assert np.allclose(res.A_qdd @ qdd + res.A_ur @ u_r + res.r0, 0.0, atol=1e-8)
     kd = np.array([params.kd_lin] * 3 + [params.kd_ang] * 3)
-    assert np.isclose(vdot_row(t, err)(qdd, u_r), -err.xdot @ (kd * err.xdot), rtol=1e-8, atol=1e-10)
+    assert np.isclose(err.vdot(qdd, u_r), -err.xdot @ (kd * err.xdot), rtol=1e-8, atol=1e-10)
 
 
 def test_pose_error_is_zero_on_the_goal() -> None:

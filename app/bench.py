@@ -1,0 +1,219 @@
+"""`passivity-cbf bench`: per-step time of each controller, split into phases, against the floor.
+
+States are taken along the `paper` scenario's trajectory under the proposed controller, so the ECBF and
+the V̇ row are active on part of them. Each controller is timed on every state (`repeat` passes after one
+warm-up pass): model terms, QP build (task error, barrier row, QP data), QP solve (input check, piqp setup
+and solve) and the rest (torque, fallback check, diagnostics). The floor, in the same run: the pinocchio
+calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup + solve of the proposed QP
+at the same state. Closed-loop throughput: simulated seconds per wall second of a headless `run` of the
+proposed controller at 1 kHz, with and without a Rerun recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import piqp
+
+from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, nominal_input
+from controllers.barrier import manipulability_row
+from controllers.passivity import task_error
+
+from . import experiment, telemetry
+from .scenarios import get_scenario
+from .session import Session
+
+
+@dataclass(frozen=True)
+class BenchState:
+    q: np.ndarray
+    v: np.ndarray
+    reference: ReferenceState
+    goal: Goal
+    cbf_active: bool
+    passivity_active: bool
+
+
+def percentiles(samples_s: list[float] | np.ndarray) -> dict[str, float]:
+    """median, p90, p99, max of a list of durations, in µs."""
+    us = np.asarray(samples_s) * 1e6
+    return {"median": float(np.median(us)), "p90": float(np.percentile(us, 90)),
+            "p99": float(np.percentile(us, 99)), "max": float(us.max())}  # fmt: skip
+
+
+def collect_states(n_states: int, duration_s: float = 10.0) -> list[BenchState]:
+    """n_states states evenly spaced in time along the paper scenario under the proposed controller."""
+    session = Session(get_scenario("paper"), controller_name="proposed")
+    n_steps = round(duration_s * session.control_rate)
+    keep = set(np.linspace(0, n_steps - 1, n_states).round().astype(int).tolist())
+    states = []
+    for k in range(n_steps):
+        tick = session.tick()
+        if k in keep:
+            c = tick.command
+            states.append(BenchState(tick.q, tick.v, tick.reference, tick.goal, c.cbf_active, c.passivity_active))
+        if tick.diverged:
+            raise RuntimeError("the proposed controller diverged on the paper scenario")
+    return states
+
+
+def time_controller(session: Session, name: str, states: list[BenchState], params: Params,
+                    repeat: int) -> dict[str, list[float]]:  # fmt: skip
+    """Per-step phase times (s) of one controller over `repeat` passes (plus one warm-up pass)."""
+    robot, controller = session.robot, session.controller(name)
+    phases: dict[str, list[float]] = {"total": [], "terms": [], "qp_build": [], "qp_solve": [], "rest": []}
+    u_noms = [nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref) for s in states]
+    for rep in range(repeat + 1):
+        for state, u_nom in zip(states, u_noms):
+            start = time.perf_counter()
+            terms = robot.terms(state.q, state.v)
+            terms_done = time.perf_counter()
+            command = controller.step(terms, state.reference, u_nom, params)
+            done = time.perf_counter()
+            if rep == 0:
+                continue
+            total, t_terms = done - start, terms_done - start
+            phases["total"].append(total)
+            phases["terms"].append(t_terms)
+            phases["qp_build"].append(command.build_time_s)
+            phases["qp_solve"].append(command.solve_time_s)
+            phases["rest"].append(total - t_terms - command.build_time_s - command.solve_time_s)
+    return phases
+
+
+def time_floor(session: Session, states: list[BenchState], params: Params, repeat: int) -> dict[str, list[float]]:
+    """The pinocchio calls alone, and a bare piqp solve of the proposed QP at each state (s)."""
+    robot, proposed = session.robot, session.controller("proposed")
+    problems = []
+    for s in states:
+        terms = robot.terms(s.q, s.v)
+        u_nom = nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref)
+        P, c, G, h = proposed.problem(terms, task_error(terms, s.reference, params), manipulability_row(terms, params),
+                                      u_nom, params)  # fmt: skip
+        problems.append((P.T, c, np.asfortranarray(G), np.full(h.shape[0], -np.inf), h))
+    solvers = {}
+    floor: dict[str, list[float]] = {"pinocchio": [], "piqp": []}
+    for rep in range(repeat + 1):
+        for s, (P, c, G, h_l, h_u) in zip(states, problems):
+            start = time.perf_counter()
+            robot.pinocchio_pass(s.q, s.v)
+            pin_done = time.perf_counter()
+            solver = solvers.get(h_u.shape[0])
+            if solver is None:
+                solver = solvers[h_u.shape[0]] = piqp.DenseSolver()
+            solver.setup(P, c, G=G, h_l=h_l, h_u=h_u)
+            solver.solve()
+            done = time.perf_counter()
+            if rep:
+                floor["pinocchio"].append(pin_done - start)
+                floor["piqp"].append(done - pin_done)
+    return floor
+
+
+def closed_loop(duration_s: float, record: bool) -> float:
+    """Simulated seconds per wall second of a headless proposed run on the paper scenario at 1 kHz."""
+    session = Session(get_scenario("paper"), controller_name="proposed")
+    recs, buffer = [], telemetry.TickBuffer(block=500)
+    with tempfile.TemporaryDirectory() as tmp:
+        if record:
+            recs.append(telemetry.file_recording(Path(tmp) / "bench.rrd"))
+
+        def on_tick(tick) -> None:
+            if recs and buffer.add(tick, session.params.epsilon):
+                buffer.flush(recs)
+
+        start = time.perf_counter()
+        summary = experiment.run(session, duration_s, on_tick=on_tick if record else None)
+        if recs:
+            buffer.flush(recs)
+            recs[0].flush()
+            recs[0].disconnect()
+        wall = time.perf_counter() - start
+    return summary["duration_s"] / wall
+
+
+def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print) -> dict:
+    """All measurements of `passivity-cbf bench` as one JSON-ready dict."""
+    progress(f"bench: collecting {n_states} states along the paper trajectory ...")
+    states = collect_states(n_states)
+    params = Params()
+    session = Session(get_scenario("paper"))
+    result: dict = {
+        "machine": {"cpus": os.cpu_count(), "load_average_1m": os.getloadavg()[0], "python": platform.python_version(),
+                    "platform": platform.platform()},  # fmt: skip
+        "config": {"states": n_states, "repeat": repeat, "closed_loop_s": closed_loop_s},
+        "states": {"count": len(states), "cbf_active": sum(s.cbf_active for s in states),
+                   "passivity_active": sum(s.passivity_active for s in states)},  # fmt: skip
+    }
+    progress("bench: floor (pinocchio calls alone, one bare piqp solve) ...")
+    floor = time_floor(session, states, params, repeat)
+    floor_us = {k: percentiles(v) for k, v in floor.items()}
+    floor_median = floor_us["pinocchio"]["median"] + floor_us["piqp"]["median"]
+    result["floor"] = {"pinocchio_us": floor_us["pinocchio"], "piqp_us": floor_us["piqp"],
+                       "median_sum_us": floor_median}  # fmt: skip
+    result["controllers"] = {}
+    for name in CONTROLLER_NAMES:
+        progress(f"bench: {name} ...")
+        phases = time_controller(session, name, states, params, repeat)
+        total = percentiles(phases["total"])
+        result["controllers"][name] = {
+            "step_us": total,
+            "phases_us": {k: percentiles(v) for k, v in phases.items() if k != "total"},
+            "ratio_to_floor": total["median"] / floor_median,
+        }
+    progress(f"bench: closed loop, {closed_loop_s:g} s simulated, without and with recording ...")
+    result["closed_loop"] = {"sim_s_per_wall_s": closed_loop(closed_loop_s, record=False),
+                             "sim_s_per_wall_s_recording": closed_loop(closed_loop_s, record=True)}  # fmt: skip
+    result["machine"]["load_average_1m_end"] = os.getloadavg()[0]
+    return result
+
+
+def format_table(r: dict) -> str:
+    """The human-readable table of a bench result."""
+    lines = [
+        f"passivity-cbf bench: {r['states']['count']} states along the paper trajectory (ECBF active on "
+        f"{r['states']['cbf_active']}, V̇ row active on {r['states']['passivity_active']}), {r['config']['repeat']} "
+        f"passes; load average {r['machine']['load_average_1m']:.2f} → {r['machine']['load_average_1m_end']:.2f} "
+        f"on {r['machine']['cpus']} CPUs",
+        "",
+        f"{'per step, µs':<22}{'median':>8}{'p90':>8}{'p99':>8}{'max':>8}   {'terms':>6}{'build':>7}{'solve':>7}"
+        f"{'rest':>6}   {'× floor':>7}",
+    ]  # fmt: skip
+    for name, c in r["controllers"].items():
+        s, ph = c["step_us"], c["phases_us"]
+        lines.append(f"{name:<22}{s['median']:8.1f}{s['p90']:8.1f}{s['p99']:8.1f}{s['max']:8.0f}   "
+                     f"{ph['terms']['median']:6.1f}{ph['qp_build']['median']:7.1f}{ph['qp_solve']['median']:7.1f}"
+                     f"{ph['rest']['median']:6.1f}   {c['ratio_to_floor']:7.2f}")  # fmt: skip
+    f = r["floor"]
+    for label, key in (("floor: pinocchio", "pinocchio_us"), ("floor: one piqp solve", "piqp_us")):
+        s = f[key]
+        lines.append(f"{label:<22}{s['median']:8.1f}{s['p90']:8.1f}{s['p99']:8.1f}{s['max']:8.0f}")
+    lines.append(f"{'floor: sum of medians':<22}{f['median_sum_us']:8.1f}")
+    cl = r["closed_loop"]
+    lines += ["", f"closed loop (proposed, 1 kHz): {cl['sim_s_per_wall_s']:.1f} simulated s per wall s, "
+              f"{cl['sim_s_per_wall_s_recording']:.1f} with --record"]  # fmt: skip
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    from .cli import UsageError, check_writable
+
+    for option, value in (("--states", args.states), ("--repeat", args.repeat), ("--closed-loop-s", args.closed_loop_s)):
+        if value <= 0:
+            raise UsageError(f"passivity-cbf: error: argument {option}: must be positive, got {value}")
+    if args.json is not None:
+        check_writable(args.json, "--json")
+    result = run_bench(args.states, args.repeat, args.closed_loop_s, progress=lambda m: print(m, file=sys.stderr))
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    print(format_table(result))
+    return 0
