@@ -11,6 +11,7 @@ Other threads change the session only through `LiveLoop`'s methods (which go thr
 from __future__ import annotations
 
 import collections
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -62,8 +63,11 @@ class LoopStats:
 class LiveLoop:
     """Runs `session` in its own thread at `session.control_rate` ticks per wall second."""
 
-    def __init__(self, session: Session, max_lag_s: float = 0.05, queue_len: int = 200_000) -> None:
+    def __init__(self, session: Session, max_lag_s: float = 0.05, queue_len: int = 200_000,
+                 priority_boost: int = 10) -> None:  # fmt: skip
         self.session = session
+        self.priority_boost = priority_boost  # nice levels to raise the control thread by, when allowed
+        self.priority_raised = False
         self.max_lag_s = max_lag_s
         self.clock = 0.0  # simulated s since start, across resets
         self.latest: Tick | None = None  # the render thread reads this (one reference assignment per tick)
@@ -164,6 +168,7 @@ class LiveLoop:
     # -- the thread ---------------------------------------------------------------------------------
 
     def _run(self) -> None:
+        self.priority_raised = _raise_priority(self.priority_boost)
         dt = self.session.dt
         due = time.perf_counter()
         while not self._stop.is_set():
@@ -208,3 +213,19 @@ class LiveLoop:
                         f"(μ = {tick.command.mu:.2g}); arm reset to q₀", "WARN")  # fmt: skip
             return
         self.latest = tick
+
+
+def _raise_priority(levels: int) -> bool:
+    """Lower this thread's nice value by `levels` (Linux, needs CAP_SYS_NICE); False if not allowed.
+
+    A browser on the same machine (Chromium raises its own compositor threads' priority as root) would
+    otherwise take the control thread's CPU time.
+    """
+    if levels <= 0 or not hasattr(os, "setpriority"):
+        return False
+    tid = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) - levels)
+    except OSError:
+        return False
+    return True
