@@ -163,15 +163,15 @@ class Session:
         command = self.controller(self.controller_name).step(terms, ref, u_nom, params)
         done = time.perf_counter()
         tau = command.tau
-        diverged = not (np.all(np.isfinite(tau)) and np.max(np.abs(tau)) <= MAX_TORQUE)
+        # `not (x <= limit)` is also true for NaN, so one comparison per quantity covers non-finite values.
+        diverged = not (np.abs(tau).max() <= MAX_TORQUE)
         if not diverged:
             self.sim.set_torque(tau)
             self.sim.step(self.substeps)
             self.reference = ref.integrate(command.u_r, self.dt)
             q_next, v_next = self.sim.state()
-            diverged = not (np.all(np.isfinite(q_next)) and np.all(np.isfinite(v_next))
-                            and np.max(np.abs(v_next)) <= MAX_JOINT_SPEED
-                            and np.all(np.isfinite(self.reference.xi)))  # fmt: skip
+            diverged = not (np.abs(v_next).max() <= MAX_JOINT_SPEED and math.isfinite(q_next.sum())
+                            and math.isfinite(self.reference.xi.sum()))  # fmt: skip
         tick = Tick(
             t=self.time, q=q, v=v, tool_R=terms.R, tool_p=terms.p, reference=ref, goal=goal, command=command,
             diverged=diverged, terms_time_s=terms_done - start, step_time_s=done - start,

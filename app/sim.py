@@ -86,11 +86,15 @@ class Sim:
     def set_push(self, force: np.ndarray) -> None:
         """A world-frame force (N) acting at the tool point until changed; zero to release."""
         self._push[:] = force
+        if not self._push.any():
+            self.data.xfrc_applied[self._tool_body] = 0.0
 
     def step(self, n: int = 1) -> None:
         """Advance n plant steps with the current torque and push."""
+        pushing = self._push.any()
         for _ in range(n):
-            self._apply_push()
+            if pushing:
+                self._apply_push()
             mujoco.mj_step(self.model, self.data)
 
     def tool_position(self) -> np.ndarray:

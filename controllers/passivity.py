@@ -59,12 +59,12 @@ def kd_vector(params: Params) -> np.ndarray:
 
 def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
     """x̃̇, e, V and the affine V̇ and r at this tick."""
-    xdot, e, V, a_qdd, a_ur, b, A_qdd, A_ur, r0 = _task_error(
+    xdot, e, V, a_qdd, a_ur, b, A_qdd, r0 = _task_error(
         terms.xi, terms.p, terms.R, ref.xi, ref.p, ref.R, terms.Lambda, terms.J, terms.Jdot_v, terms.Q, terms.Jbar,
         params.kp_lin, params.k_R, params.kd_lin, params.kd_ang,
     )  # fmt: skip
     return TaskError(xdot=xdot, e=e, V=V, vdot=VdotRow(a_qdd, a_ur, b),
-                     residual=Residual(A_qdd, A_ur, r0))  # fmt: skip
+                     residual=Residual(A_qdd, -terms.Lambda, r0))  # fmt: skip
 
 
 def storage(terms: Terms, ref: ReferenceState, params: Params) -> float:
@@ -89,5 +89,5 @@ def _task_error(xi, p, R, ref_xi, ref_p, ref_R, Lambda, J, Jdot_v, Q, Jbar, kp, 
     kd_xdot[:3] *= kd_lin
     kd_xdot[3:] *= kd_ang
     A_qdd = Lambda @ J
-    return (xdot, e, V, Lambda_xdot @ J, -Lambda_xdot, xdot @ (drift + e), A_qdd, -Lambda,
+    return (xdot, e, V, Lambda_xdot @ J, -Lambda_xdot, xdot @ (drift + e), A_qdd,
             drift + e + kd_xdot)  # fmt: skip

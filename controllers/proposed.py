@@ -77,12 +77,12 @@ def _qp_data(A_qdd, A_ur, r0, v, u_nom, w1, w2, w_q, K_q, a_cbf, b_cbf, a_qdd, a
         P[nv + i, nv + i] += 2.0 * w1
         c[nv + i] -= 2.0 * w1 * u_nom[i]
     m = 2 if speed > 0.0 else 1
-    G = np.zeros((m, n))
+    Gt = np.zeros((n, m))  # built transposed so that G = Gt.T is column-major, as piqp reads it
     h = np.empty(m)
-    G[0, :nv] = -a_cbf  # J_μ q̈ ≥ b  ⇔  −J_μ q̈ ≤ −b
+    Gt[:nv, 0] = -a_cbf  # J_μ q̈ ≥ b  ⇔  −J_μ q̈ ≤ −b
     h[0] = -b_cbf
     if speed > 0.0:
-        G[1, :nv] = a_qdd / speed
-        G[1, nv:] = a_ur / speed
+        Gt[:nv, 1] = a_qdd / speed
+        Gt[nv:, 1] = a_ur / speed
         h[1] = -b_vdot / speed
-    return P, c, G, h
+    return P, c, Gt.T, h

@@ -85,7 +85,7 @@ class QpSolver:
         solver, no_lower_bound = self._solvers.get((n, m)) or self._new_solver(n, m)
         # piqp reads column-major P and G: P is symmetric, so its transpose view is the same matrix.
         if m:
-            solver.setup(P.T, c, G=np.asfortranarray(G), h_l=no_lower_bound, h_u=h)
+            solver.setup(P.T, c, G=G if G.flags.f_contiguous else np.asfortranarray(G), h_l=no_lower_bound, h_u=h)
         else:
             solver.setup(P.T, c)
         status = solver.solve()

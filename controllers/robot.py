@@ -43,7 +43,7 @@ class Terms(NamedTuple):
     Jdot_mu: np.ndarray  # (nv,) d/dt ∂μ/∂q along v
     mu_dot: float  # μ̇ = J_μ v
     Jdot_mu_v: float  # J̇_μ v
-    Minv: np.ndarray  # (nv, nv) M⁻¹ (pinocchio's ABA-based computeMinverse)
+    Minv: np.ndarray  # (nv, nv) M⁻¹
     Lambda: np.ndarray  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹
     Lambda_inv: np.ndarray  # (6, 6) J M⁻¹ Jᵀ
     Jbar: np.ndarray  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
@@ -93,27 +93,25 @@ class RobotModel:
         v = np.array(v, dtype=float)
         d = self._data
         J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)
-        M, Minv, Lambda, Lambda_inv, Jbar, Q, mu, J_mu, Jdot_mu = _task_space(
-            d.M, d.Minv, d.C, J, Jdot, H, J1, H1, h, self._hessian_order == "F"
-        )
-        pose = d.oMf[self._fid]
+        (M, Minv, C, g, nle, Lambda, Lambda_inv, Jbar, Q, R, p, xi, Jdot_v, mu, J_mu, Jdot_mu, mu_dot,
+         Jdot_mu_v) = _task_space(d.M, d.C, d.g, d.nle, d.oMf[self._fid].homogeneous, J, Jdot, H, J1, H1, h, v,
+                                  self._hessian_order == "F")  # fmt: skip
         return Terms(
-            q=q, v=v, M=M, C=d.C.copy(), g=d.g.copy(), nle=d.nle.copy(), J=J, Jdot=Jdot, Jdot_v=Jdot @ v,
-            R=pose.rotation.copy(), p=pose.translation.copy(), xi=J @ v, mu=mu, J_mu=J_mu, Jdot_mu=Jdot_mu,
-            mu_dot=float(J_mu @ v), Jdot_mu_v=float(Jdot_mu @ v), Minv=Minv, Lambda=Lambda, Lambda_inv=Lambda_inv, Jbar=Jbar, Q=Q,
+            q=q, v=v, M=M, C=C, g=g, nle=nle, J=J, Jdot=Jdot, Jdot_v=Jdot_v, R=R, p=p, xi=xi, mu=mu, J_mu=J_mu,
+            Jdot_mu=Jdot_mu, mu_dot=mu_dot, Jdot_mu_v=Jdot_mu_v, Minv=Minv, Lambda=Lambda, Lambda_inv=Lambda_inv,
+            Jbar=Jbar, Q=Q,
         )  # fmt: skip
 
     def pinocchio_pass(self, q: np.ndarray, v: np.ndarray) -> tuple:
         """Every pinocchio call one tick needs (the benchmark's floor times exactly this).
 
-        Fills the main Data (M, M⁻¹, C, g, nle, placements) and returns the tool's J, J̇ and kinematic
+        Fills the main Data (M, C, g, nle, placements) and returns the tool's J, J̇ and kinematic
         Hessian H at q, and J1, H1 at q + h v: J̇_μ is the forward difference of ∂μ/∂q along v over 1e-7 rad
         in joint space (relative error ≈ 1e-7, stateless, no lag). h = 0 at rest.
         """
         m, d, d1, fid = self.model, self._data, self._data_fd, self._fid
         pin.computeAllTerms(m, d, q, v)  # M, nle, g, joint Jacobians and placements
         pin.computeCoriolisMatrix(m, d, q, v)  # C, and the Jacobians' time variation dJ
-        pin.computeMinverse(m, d, q)
         pin.computeJointKinematicHessians(m, d)
         pin.updateFramePlacement(m, d, fid)
         speed = math.sqrt(v @ v)
@@ -257,19 +255,25 @@ def _mu_and_gradient(J: np.ndarray, H: np.ndarray, hessian_fortran: bool) -> tup
 
 
 @kernel
-def _task_space(M_upper, Minv_upper, C, J, Jdot, H, J1, H1, h, hessian_fortran):  # noqa: ANN001, ANN202
-    """M, M⁻¹, Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, μ, ∂μ/∂q, and d/dt ∂μ/∂q as the
-    forward difference to (J1, H1), taken a step h along v (h = 0: at rest, the rate is 0)."""
+def _task_space(M_upper, C, g, nle, pose, J, Jdot, H, J1, H1, h, v, hessian_fortran):  # noqa: ANN001, ANN202
+    """Everything `Terms` holds besides (q, v, J, J̇), in its field order from M on: M, M⁻¹ (Cholesky),
+    C, g, nle (copies), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, the tool's R and p (from the 4×4
+    pose), ξ = J v, J̇ v, μ, ∂μ/∂q, d/dt ∂μ/∂q as the forward difference to (J1, H1) a step h along v
+    (h = 0: at rest, the rate is 0), μ̇ and J̇_μ v."""
     M = _symmetric(M_upper)
-    Minv = _symmetric(Minv_upper)
+    Minv = _spd_inverse(M)
     Minv_JT = Minv @ J.T
     Lambda_inv = J @ Minv_JT
     Lambda_inv = 0.5 * (Lambda_inv + Lambda_inv.T)
     Lambda = _spd_inverse(Lambda_inv)
-    Jbar = Minv_JT @ Lambda
-    Q = J @ (Minv @ C) - Jdot
+    Cc = np.empty(C.shape)  # a C-ordered copy of pinocchio's (column-major, reused) buffer
+    Cc[:, :] = C
+    Q = J @ (Minv @ Cc) - Jdot
     mu, J_mu = _mu_and_gradient(J, H, hessian_fortran)
     Jdot_mu = np.zeros_like(J_mu)
     if h > 0.0:
         Jdot_mu = (_mu_and_gradient(J1, H1, hessian_fortran)[1] - J_mu) / h
-    return M, Minv, Lambda, Lambda_inv, Jbar, Q, mu, J_mu, Jdot_mu
+    R = np.ascontiguousarray(pose[:3, :3])
+    p = pose[:3, 3].copy()
+    return (M, Minv, Cc, g.copy(), nle.copy(), Lambda, Lambda_inv, Minv_JT @ Lambda, Q,
+            R, p, J @ v, Jdot @ v, mu, J_mu, Jdot_mu, J_mu @ v, Jdot_mu @ v)  # fmt: skip

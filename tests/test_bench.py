@@ -1,0 +1,45 @@
+"""`passivity-cbf bench` in a tiny configuration: its JSON fields are all there and every ratio is finite.
+No timing thresholds here (shared, noisy machines): the targets are shown by the bench command itself."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+from controllers import CONTROLLER_NAMES
+
+STATS = {"median", "p90", "p99", "max"}
+PHASES = {"terms", "qp_build", "qp_solve", "rest"}
+
+
+def test_bench_json_fields(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "bench", "--states", "12", "--repeat", "1", "--closed-loop-s", "0.05",
+         "--json", str(out)],
+        capture_output=True, text=True, timeout=600, cwd=Path(__file__).resolve().parent.parent,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    r = json.loads(out.read_text())
+    assert r["states"]["count"] == 12 and 0 <= r["states"]["cbf_active"] <= 12
+    assert set(r["floor"]["pinocchio_us"]) == STATS and set(r["floor"]["piqp_us"]) == STATS
+    assert r["floor"]["median_sum_us"] > 0
+    assert set(r["controllers"]) == set(CONTROLLER_NAMES)
+    for name, c in r["controllers"].items():
+        assert set(c["step_us"]) == STATS and set(c["phases_us"]) == PHASES, name
+        assert math.isfinite(c["ratio_to_floor"]) and c["ratio_to_floor"] > 0
+        assert c["step_us"]["median"] <= c["step_us"]["p99"] <= c["step_us"]["max"]
+    for name in ("standard_qp", "proposed"):
+        assert r["controllers"][name]["phases_us"]["qp_solve"]["median"] > 0
+    for key in ("sim_s_per_wall_s", "sim_s_per_wall_s_recording"):
+        assert math.isfinite(r["closed_loop"][key]) and r["closed_loop"][key] > 0
+    assert "proposed" in result.stdout and "floor" in result.stdout
+
+
+def test_bench_rejects_bad_input() -> None:
+    result = subprocess.run([sys.executable, "-m", "app.cli", "bench", "--states", "0"], capture_output=True,
+                            text=True, timeout=120, cwd=Path(__file__).resolve().parent.parent)  # fmt: skip
+    assert result.returncode == 2 and "--states" in result.stderr and len(result.stderr.strip().splitlines()) == 1
