@@ -114,8 +114,8 @@ def test_page_controls_follow_the_server(served, page, tmp_path: Path) -> None:
                what=f"the arm on screen (arm pixel counts {counts})")  # fmt: skip
     page.wait_for_timeout(1500)  # a few status refreshes and plot points
     target = os.environ.get("PASSIVITY_CBF_SCREENSHOT")
-    if target:
-        page.screenshot(path=target)
+    if target:  # a small palette PNG for the README
+        Image.open(io.BytesIO(page.screenshot(timeout=30_000))).quantize(192).save(target, optimize=True)
 
     pick(page, "Controller", "standard_qp")
     wait_until(lambda: app.loop.latest.command.controller == "standard_qp", what="the controller switch")
