@@ -31,6 +31,7 @@ from controllers.passivity import task_error
 from . import experiment, telemetry
 from .scenarios import get_scenario
 from .session import Session
+from .usage import check_positive, check_writable
 
 
 @dataclass(frozen=True)
@@ -205,11 +206,7 @@ def format_table(r: dict) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .cli import UsageError, check_writable
-
-    for option, value in (("--states", args.states), ("--repeat", args.repeat), ("--closed-loop-s", args.closed_loop_s)):
-        if value <= 0:
-            raise UsageError(f"passivity-cbf: error: argument {option}: must be positive, got {value}")
+    check_positive(("--states", args.states), ("--repeat", args.repeat), ("--closed-loop-s", args.closed_loop_s))
     if args.json is not None:
         check_writable(args.json, "--json")
     result = run_bench(args.states, args.repeat, args.closed_loop_s, progress=lambda m: print(m, file=sys.stderr))

@@ -14,10 +14,7 @@ from pathlib import Path
 from controllers import CONTROLLER_NAMES, Goal, ParamError, Params
 
 from .scenarios import SCENARIOS, get_scenario
-
-
-class UsageError(Exception):
-    """Bad command-line input; the message names the option."""
+from .usage import UsageError, check_positive, check_writable
 
 
 class _Parser(argparse.ArgumentParser):
@@ -87,20 +84,6 @@ def _params(args: argparse.Namespace) -> Params:
         raise UsageError(f"passivity-cbf: error: argument --{err.field}: {err}") from None
 
 
-def check_writable(path: Path, option: str) -> None:
-    """Fail early, naming `option`, if `path` cannot be written (tried for real: root ignores modes)."""
-    existed = path.exists()
-    try:
-        if path.is_dir():
-            raise IsADirectoryError(f"{path} is a directory")
-        with open(path, "ab"):
-            pass
-    except OSError as err:
-        raise UsageError(f"passivity-cbf: error: argument {option}: cannot write {path}: {err.strerror or err}") from None
-    if not existed:
-        path.unlink()
-
-
 def _goal(args: argparse.Namespace, scenario) -> Goal:
     position = args.goal if args.goal is not None else scenario.goal_position
     rpy = args.goal_rpy if args.goal_rpy is not None else scenario.goal_rpy
@@ -112,10 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .session import Session
 
     params = _params(args)
-    for option, value in (("--duration", args.duration), ("--control-rate", args.control_rate),
-                          ("--sim-dt", args.sim_dt)):  # fmt: skip
-        if value <= 0:
-            raise UsageError(f"passivity-cbf: error: argument {option}: must be positive, got {value}")
+    check_positive(("--duration", args.duration), ("--control-rate", args.control_rate), ("--sim-dt", args.sim_dt))
     for option, path in (("--summary", args.summary), ("--record", args.record)):
         if path is not None:
             check_writable(path, option)
