@@ -15,6 +15,7 @@ import viser
 
 TINT_LEVELS = 20  # the tint is quantised so colours are resent only when they visibly change
 WARNING_RGB = np.array([0.9, 0.08, 0.05])
+GHOST_RGB = np.array([0.35, 0.6, 1.0])
 ARM_GROUP = 2  # the MJCF's visual group for the arm
 
 
@@ -74,7 +75,7 @@ class RobotView:
         mesh = geom_mesh(self.model, geom)
         if mesh is None:
             return None
-        rgb = self.model.geom_rgba[geom, :3].astype(float)
+        rgb = GHOST_RGB if opacity is not None else self.model.geom_rgba[geom, :3].astype(float)
         handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=rgb255(rgb), opacity=opacity,
                                        position=pos, wxyz=quat, cast_shadow=opacity is None)  # fmt: skip
         if opacity is None:
@@ -93,7 +94,7 @@ class RobotView:
             pos, quat = np.empty(3), np.empty(4)
             mujoco.mju_rotVecQuat(pos, self.model.geom_pos[g] - self._site_pos, site_inv_quat)
             mujoco.mju_mulQuat(quat, site_inv_quat, self.model.geom_quat[g])
-            self._add_geom(scene, f"{name}/{self.model.geom(g).name or g}", g, pos, quat, opacity=0.3)
+            self._add_geom(scene, f"{name}/{self.model.geom(g).name or g}", g, pos, quat, opacity=0.35)
         return ghost
 
     def update(self, q: np.ndarray) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun.chunk
 from tests.webapp_helpers import free_port, rrd_contents, start_app, wait_until
 
 from app.scenarios import SCENARIOS
@@ -184,6 +185,9 @@ def test_recording_keeps_every_tick_and_marks_switches(app, tmp_path: Path) -> N
     for path in PLOTS:
         assert abs(rows[path] - ticks) <= 0.03 * ticks + 10, (path, rows[path], ticks)  # every tick, not decimated
     assert "controller → damped_ls" in events and "recording started" in events
+    assert rerun.chunk.RrdReader(str(files[0])).blueprints()  # opens with the three-view layout
+    verify = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "verify", str(files[0])], capture_output=True)
+    assert verify.returncode == 0, verify.stderr
 
 
 def test_shutdown_saves_an_open_recording(tmp_path: Path) -> None:
@@ -221,7 +225,8 @@ def test_live_stream_reaches_a_rerun_viewer(tmp_path: Path) -> None:
         assert not port_in_use("127.0.0.1", port)
 
 
-def test_serve_stops_on_sigterm_within_two_seconds(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
+def test_serve_stops_on_a_signal_within_two_seconds(tmp_path: Path, sig: signal.Signals) -> None:
     ports = [free_port() for _ in range(3)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(ports[0]), "--rerun-grpc-port", str(ports[1]),
@@ -239,7 +244,7 @@ def test_serve_stops_on_sigterm_within_two_seconds(tmp_path: Path) -> None:
         assert all(port_in_use("127.0.0.1", p) for p in ports)
         time.sleep(1.0)
         started = time.perf_counter()
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         assert proc.wait(5) == 0
         assert time.perf_counter() - started < 2.0
     finally:
