@@ -87,6 +87,7 @@ class Session:
         self._lock = threading.Lock()
         self._requests = _Requests()
         self.reset()
+        self.controller(self.controller_name)
 
     # -- hand-over from other threads -------------------------------------------------------------
 
@@ -142,9 +143,13 @@ class Session:
         self._push_ends_at = math.inf
 
     def controller(self, name: str) -> Controller:
-        """The (cached) controller instance called `name`."""
+        """The (cached) controller instance called `name`. A new one takes one discarded step at the current
+        state, so that loading its compiled kernels does not land in the first timed tick."""
         if name not in self._controllers:
-            self._controllers[name] = make_controller(name, self.scenario.q0)
+            controller = self._controllers[name] = make_controller(name, self.scenario.q0)
+            q, v = self.sim.state()
+            terms = self.robot.terms(q, v + 1e-3)  # moving, so every branch of the kernels is loaded
+            controller.step(terms, self.reference, np.zeros(6), self.params)
         return self._controllers[name]
 
     def terms(self) -> Terms:
