@@ -46,6 +46,13 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return quat
 
 
+def matrix_from_quat(wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit wxyz quaternion."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.asarray(wxyz, dtype=float))
+    return R.reshape(3, 3)
+
+
 class RobotView:
     """The arm's bodies in `scene` under `root`, posed by `update(q)`; `tool_site` is the task point."""
 

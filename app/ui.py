@@ -22,8 +22,8 @@ import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError
 
-from .live_loop import LiveLoop, LoopStats
-from .robot_view import RobotView, quat_from_matrix, singularity_tint
+from .live_loop import Event, LiveLoop, LoopStats
+from .robot_view import RobotView, matrix_from_quat, quat_from_matrix, singularity_tint
 from .scenarios import SCENARIOS
 from .session import Tick
 from .telemetry import LiveTelemetry
@@ -36,6 +36,7 @@ PRESETS = {"paper (unreachable)": "paper", "reachable": "reachable", "overhead (
 PUSH_DIRECTIONS = {"random": None, "+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
                    "+z": (0, 0, 1), "-z": (0, 0, -1)}  # fmt: skip
 PUSH_DURATION_S = 0.2
+NOTICE_CHARS = 48  # the status shows the latest notice on one line; the Notices folder has them in full
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,20 +79,15 @@ def clamp_goal(position: np.ndarray, wxyz: np.ndarray,
     if distance > max_distance:
         position = position * (max_distance / distance)
         notice = f"goal {distance:.2f} m from the base: clamped to {max_distance:g} m"
-    w, x, y, z = wxyz / norm
-    R = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
-    return Goal(R=R, p=position), notice
+    return Goal(R=matrix_from_quat(wxyz / norm), p=position), notice
 
 
-def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilon: float, recording: bool) -> str:
-    """The status panel's text."""
-    rate = f"{stats.rate_hz:.0f} Hz, real-time factor {stats.realtime_factor:.2f}"
+def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilon: float, recording: bool,
+                    notice: Event | None = None) -> str:  # fmt: skip
+    """The status panel's text; a fixed number of lines once ticks run, so the controls below never move."""
     lines = [f"**Controller** `{controller}`{'  ·  **paused**' if stats.paused else ''}",
-             f"**Loop** {rate}; step median {stats.step_median_us:.0f} µs, p99 {stats.step_p99_us:.0f} µs"]  # fmt: skip
+             f"**Loop** {stats.rate_hz:.0f} Hz, real-time factor {stats.realtime_factor:.2f}",
+             f"**Step** median {stats.step_median_us:.0f} µs, p99 {stats.step_p99_us:.0f} µs"]  # fmt: skip
     if tick is not None:
         c = tick.command
         below = "  **below ε**" if c.mu < epsilon else ""
@@ -105,6 +101,9 @@ def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilo
     errors = f", **step errors {stats.errors}**" if stats.errors else ""
     lines.append(f"ticks {stats.ticks}, dropped {stats.dropped_ticks}, divergence resets {stats.resets}{errors}"
                  f"{'  ·  **recording**' if recording else ''}")  # fmt: skip
+    if notice is not None:
+        text = notice.text if len(notice.text) <= NOTICE_CHARS else notice.text[: NOTICE_CHARS - 1] + "…"
+        lines.append(f"{'⚠ ' if notice.level != 'INFO' else ''}{text}")
     return "  \n".join(lines)
 
 
@@ -115,7 +114,6 @@ class ControlPanel:
                  recordings_dir: Path, rerun_url: str | None) -> None:  # fmt: skip
         self.server, self.loop, self.telemetry = server, loop, telemetry
         self.recordings_dir = recordings_dir
-        self.last_download: tuple[str, int] | None = None  # (file name, bytes) of the last recording sent
         self._rng = np.random.default_rng()
         self._history: collections.deque[tuple[float, float, float]] = collections.deque(
             maxlen=int(PLOT_WINDOW_S * RENDER_HZ))
@@ -154,8 +152,6 @@ class ControlPanel:
             axes=(uplot.Axis(), uplot.Axis(scale="mu", label="μ"), uplot.Axis(scale="V", side=1, label="V (J)")),
             title="μ and V, last 10 s", aspect=2.0,
         )  # fmt: skip
-        self.notices = gui.add_markdown("")
-
         with gui.add_folder("Control"):
             self.controller = gui.add_dropdown("Controller", CONTROLLER_NAMES, initial_value=self.loop.controller_name)
             self.controller.on_update(lambda _e: self._on_controller())
@@ -185,6 +181,8 @@ class ControlPanel:
             self.start_button.on_click(lambda _e: self._on_start_recording())
             self.stop_button = gui.add_button("Stop recording", disabled=True, hint="save and download the .rrd")
             self.stop_button.on_click(lambda event: self._on_stop_recording(event.client))
+        with gui.add_folder("Notices"):  # last: its height changes, so nothing below it moves
+            self.notices = gui.add_markdown("")
 
     def _initial_preset(self) -> str:
         by_scenario = {name: label for label, name in PRESETS.items()}
@@ -277,7 +275,6 @@ class ControlPanel:
         if client is not None:
             try:
                 client.send_file_download(path.name, data, save_immediately=True)
-                self.last_download = (path.name, len(data))
             except Exception as err:  # the tab closed in between: the file is saved anyway
                 self.loop.notify(f"download to the tab failed ({err}); the file is saved", "WARN")
 
@@ -323,10 +320,11 @@ class ControlPanel:
     def refresh_status(self, tick: Tick | None) -> None:
         """Status text, notices and the in-page plot."""
         epsilon = self.loop.params.epsilon
+        notices = list(self.loop.notices)
         self.status.content = status_markdown(tick, self.loop.stats(), self.loop.controller_name, epsilon,
-                                              self.telemetry.recording)  # fmt: skip
+                                              self.telemetry.recording, notices[-1] if notices else None)  # fmt: skip
         self.notices.content = "  \n".join(f"{'⚠ ' if n.level != 'INFO' else ''}{n.text}"
-                                           for n in reversed(self.loop.notices))  # fmt: skip
+                                           for n in reversed(notices))  # fmt: skip
         if len(self._history) >= 2:
             t, mu, V = (np.array(column) for column in zip(*self._history))
             self.plot.data = (t, np.where(np.isfinite(mu), mu, np.nan), np.full_like(t, epsilon),
