@@ -243,11 +243,10 @@ class ControlPanel:
     def on_gizmo_moved(self) -> None:
         """Validate the gizmo pose a client sent (clamp or reject with a notice) and make it the goal."""
         goal, notice = clamp_goal(np.array(self.gizmo.position), np.array(self.gizmo.wxyz))
-        if notice is not None:
+        if notice is not None:  # put the gizmo (in every tab) where the goal really is
             self.loop.notify(notice, "WARN")
-        if goal is None:
-            goal = self.loop.goal
-        self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
+            goal = goal or self.loop.goal
+            self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
         self.loop.set_goal(goal)
 
     def _on_pause(self, paused: bool) -> None:
