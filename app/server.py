@@ -118,6 +118,9 @@ def serve(args: argparse.Namespace) -> int:
                          ("--rerun-web-port", options.rerun_web_port)):  # fmt: skip
         if not 0 < port < 65536:
             raise UsageError(f"passivity-cbf: error: argument {option}: not a port: {port}")
+    ports = [options.port] + ([] if options.no_rerun else [options.rerun_grpc_port, options.rerun_web_port])
+    if len(set(ports)) < len(ports):
+        raise UsageError(f"passivity-cbf: error: --port, --rerun-grpc-port and --rerun-web-port must differ, got {ports}")
     if not options.control_rate > 0:
         raise UsageError(f"passivity-cbf: error: argument --control-rate: must be positive, got {options.control_rate}")
     stop = threading.Event()

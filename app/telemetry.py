@@ -184,11 +184,9 @@ class RerunServer:
     def grpc_url(self) -> str:
         return f"rerun+http://{_connect_host(self.host)}:{self.grpc_port}/proxy"
 
-    def viewer_url(self, public_host: str | None = None) -> str:
-        """The web viewer opened directly on the live stream, as a browser on `public_host` reaches it."""
-        host = public_host or _connect_host(self.host)
-        stream = f"rerun+http://{host}:{self.grpc_port}/proxy"
-        return f"http://{host}:{self.web_port}/?url={quote(stream, safe='')}&renderer=webgl"
+    def viewer_url(self) -> str:
+        """The web viewer opened directly on the live stream (WebGL: software WebGPU crashes the viewer)."""
+        return f"http://{_connect_host(self.host)}:{self.web_port}/?url={quote(self.grpc_url, safe='')}&renderer=webgl"
 
     def start(self, timeout: float = 15.0) -> None:
         """Start the subprocess; RuntimeError naming the port if one is taken or it does not come up."""

@@ -265,3 +265,16 @@ def test_serve_refuses_a_busy_rerun_port(tmp_path: Path) -> None:
         app.stop()
     assert proc.returncode == 1
     assert f"port {app.rerun.grpc_port} on 127.0.0.1 is already in use" in proc.stderr
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--port", "70000"], "argument --port: not a port: 70000"),
+    (["--port", "9090"], "must differ"),
+    (["--control-rate", "-5"], "argument --control-rate: must be positive"),
+])  # fmt: skip
+def test_serve_rejects_bad_options_with_one_line(argv: list[str], message: str, capsys) -> None:
+    from app.cli import main
+
+    assert main(["serve", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
