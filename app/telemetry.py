@@ -15,6 +15,7 @@ from __future__ import annotations
 import collections
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -293,9 +294,15 @@ class LiveTelemetry:
         return path, data
 
     def _run(self) -> None:
+        failed = ""
         while not self._stop.wait(self.period_s):
-            with self._lock:
-                self._drain()
+            try:
+                with self._lock:
+                    self._drain()
+            except Exception as err:  # a logging failure must not stop telemetry for good: report once, go on
+                if repr(err) != failed:
+                    failed = repr(err)
+                    print(f"passivity-cbf: telemetry: {err!r}", file=sys.stderr, flush=True)
 
     def _drain(self) -> None:
         source = self.source

@@ -296,15 +296,20 @@ class ControlPanel:
             self._thread.join(1.0)
 
     def _render_loop(self) -> None:
-        frame, last = 0, None
+        frame, last, failed = 0, None, ""
         while not self._stop.wait(1.0 / RENDER_HZ):
             tick = self.loop.latest
-            with self.server.atomic():
-                if tick is not None and tick is not last:
-                    self.render(tick)
-                    last = tick
-                if frame % STATUS_EVERY == 0:
-                    self.refresh_status(tick)
+            try:
+                with self.server.atomic():
+                    if tick is not None and tick is not last:
+                        self.render(tick)
+                        last = tick
+                    if frame % STATUS_EVERY == 0:
+                        self.refresh_status(tick)
+            except Exception as err:  # keep the page alive; say so once per distinct error
+                if repr(err) != failed:
+                    failed = repr(err)
+                    self.loop.notify(f"page update failed: {err!r}", "ERROR")
             frame += 1
 
     def render(self, tick: Tick) -> None:
