@@ -74,6 +74,7 @@ class LiveLoop:
         self.telemetry: collections.deque[Sample | Event] = collections.deque(maxlen=queue_len)
         self.notices: collections.deque[Event] = collections.deque(maxlen=6)
         self.params = session.params
+        self._params_lock = threading.Lock()
         self.controller_name = session.controller_name
         self.goal = session.goal
         self._wall = np.full(_RING, -np.inf)
@@ -118,9 +119,13 @@ class LiveLoop:
             self.controller_name = name
             self.notify(f"controller → {name}")
 
-    def set_params(self, params: Params) -> None:
-        self.params = params
-        self.session.request(params=params)
+    def update_params(self, **changes: float) -> Params:
+        """Change some parameters at the next tick (ParamError if invalid). Locked, so two tabs moving
+        two sliders at once both take effect."""
+        with self._params_lock:
+            self.params = self.params.with_(**changes)
+            self.session.request(params=self.params)
+            return self.params
 
     def set_goal(self, goal: Goal) -> None:
         self.goal = goal

@@ -223,12 +223,10 @@ class ControlPanel:
         if shown is None:
             return
         try:
-            params = self.loop.params.with_(**{spec.field: spec.to_param(shown)})
+            self.loop.update_params(**{spec.field: spec.to_param(shown)})
         except ParamError as err:
             self.loop.notify(f"{spec.label}: {err}; kept {current:g}", "WARN")
             handle.value = current
-            return
-        self.loop.set_params(params)
 
     def _on_preset(self) -> None:
         label = self._check_option(self.preset, self._initial_preset())
