@@ -21,6 +21,7 @@ from tests.webapp_helpers import free_port, rrd_contents, start_app, wait_until
 
 from app.scenarios import SCENARIOS
 from app.telemetry import port_in_use
+from app.robot_view import matrix_from_quat, singularity_tint
 from app.ui import MAX_GOAL_DISTANCE_M, clamp_goal
 from controllers import Goal
 
@@ -278,3 +279,24 @@ def test_serve_rejects_bad_options_with_one_line(argv: list[str], message: str, 
     assert main(["serve", *argv]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_scene_poses_the_arm_like_mujoco_and_tints_it_near_the_singularity(app) -> None:
+    panel = app.panel
+    app.panel.pause_button.value = True
+    time.sleep(0.1)  # the render thread is done with the last tick
+    tick = app.loop.latest
+    panel.render(tick)
+    view = panel.robot
+    # MuJoCo's kinematics in the view put the tool site where pinocchio's model (the controller's) has it.
+    frame = view._frames[view.tool_body]
+    site = np.array(frame.position) + matrix_from_quat(np.array(frame.wxyz)) @ view._site_pos
+    np.testing.assert_allclose(site, tick.tool_p, atol=1e-9)
+    np.testing.assert_allclose(panel.tool.position, tick.tool_p)
+    np.testing.assert_allclose(view.ghost.position, tick.reference.p)
+    assert len(view._frames) == 8 and len(view._meshes) >= 12
+    assert singularity_tint(0.5, 0.03) == 0.0 and singularity_tint(0.03, 0.03) == 1.0
+    assert singularity_tint(0.045, 0.03) == pytest.approx(0.5) and singularity_tint(float("nan"), 0.03) == 1.0
+    view.set_tint(0.0)
+    assert view.set_tint(1.0) and not view.set_tint(1.0)  # colours resent only on a visible change
+    assert all(handle.color[0] > 200 and handle.color[1] < 40 for handle, _ in view._meshes)
