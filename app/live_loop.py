@@ -86,6 +86,7 @@ class LiveLoop:
         self._errors = 0
         self._last_error = ""
         self._paused = threading.Event()
+        self._step_once = threading.Event()  # a reset while paused runs one tick
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
 
@@ -136,7 +137,9 @@ class LiveLoop:
         self.notify(f"push {np.round(force, 1).tolist()} N for {duration:g} s")
 
     def reset(self) -> None:
+        """Arm to q₀ at the next tick; while paused, one tick runs at once so the page shows it."""
         self.session.request(reset=True)
+        self._step_once.set()
         self.notify("reset: arm to q₀, reference to its start pose, goal kept")
 
     def pause(self, paused: bool) -> None:
@@ -178,9 +181,13 @@ class LiveLoop:
         due = time.perf_counter()
         while not self._stop.is_set():
             if self._paused.is_set():
+                if self._step_once.is_set():
+                    self._step_once.clear()
+                    self._tick(time.perf_counter())
                 self._stop.wait(0.02)
                 due = time.perf_counter()
                 continue
+            self._step_once.clear()
             now = time.perf_counter()
             if now < due:
                 time.sleep(min(due - now, 0.005))

@@ -156,6 +156,10 @@ def test_pause_resume_reset_and_push(app) -> None:
     ticks = app.loop.stats().ticks
     time.sleep(0.3)
     assert app.loop.stats().ticks == ticks and app.loop.stats().paused
+    app.panel.reset_button.value = True  # while paused: one tick shows the arm at q₀
+    wait_until(lambda: app.loop.latest.t == 0.0, what="the reset while paused")
+    assert app.loop.stats().ticks == ticks + 1
+    np.testing.assert_allclose(app.loop.latest.q, SCENARIOS["paper"].q0)
     app.panel.resume_button.value = True
     wait_until(lambda: app.loop.stats().ticks > ticks + 50, what="ticks after resume")
 
