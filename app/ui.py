@@ -87,7 +87,7 @@ def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilo
     """The status panel's text; a fixed number of lines once ticks run, so the controls below never move."""
     lines = [f"**Controller** `{controller}`{'  ·  **paused**' if stats.paused else ''}",
              f"**Loop** {stats.rate_hz:.0f} Hz, real-time factor {stats.realtime_factor:.2f}",
-             f"**Step** median {stats.step_median_us:.0f} µs, p99 {stats.step_p99_us:.0f} µs"]  # fmt: skip
+             f"**Step** median {_us(stats.step_median_us)}, p99 {_us(stats.step_p99_us)}"]  # fmt: skip
     if tick is not None:
         c = tick.command
         below = "  **below ε**" if c.mu < epsilon else ""
@@ -105,6 +105,10 @@ def status_markdown(tick: Tick | None, stats: LoopStats, controller: str, epsilo
         text = notice.text if len(notice.text) <= NOTICE_CHARS else notice.text[: NOTICE_CHARS - 1] + "…"
         lines.append(f"{'⚠ ' if notice.level != 'INFO' else ''}{text}")
     return "  \n".join(lines)
+
+
+def _us(value: float) -> str:
+    return f"{value:.0f} µs" if math.isfinite(value) else "—"
 
 
 class ControlPanel:
