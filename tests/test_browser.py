@@ -121,6 +121,9 @@ def test_page_controls_follow_the_server(served, page, tmp_path: Path) -> None:
     counts = []
     wait_until(lambda: counts.append(arm_pixels(screenshot(page))) or counts[-1] > 1500, timeout=60,
                what=f"the arm on screen (arm pixel counts {counts})")  # fmt: skip
+    page.evaluate("() => document.querySelectorAll('canvas').forEach(c => c.style.visibility = 'hidden')")
+    assert arm_pixels(screenshot(page)) < 300  # negative control: the same page without its 3-D canvas
+    page.evaluate("() => document.querySelectorAll('canvas').forEach(c => c.style.visibility = '')")
     page.wait_for_timeout(1500)  # a few status refreshes and plot points
     target = os.environ.get("PASSIVITY_CBF_SCREENSHOT")
     if target:  # a small palette PNG for the README
