@@ -23,6 +23,7 @@ from .scenarios import get_scenario
 from .session import Session
 from .telemetry import LiveTelemetry, RerunServer, live_recording
 from .ui import ControlPanel
+from .usage import UsageError, check_positive, fail
 
 
 @dataclass(frozen=True)
@@ -111,18 +112,15 @@ class App:
 
 def serve(args: argparse.Namespace) -> int:
     """Run the web app until Ctrl-C or SIGTERM."""
-    from .cli import UsageError
-
     options = ServeOptions.from_args(args)
     for option, port in (("--port", options.port), ("--rerun-grpc-port", options.rerun_grpc_port),
                          ("--rerun-web-port", options.rerun_web_port)):  # fmt: skip
         if not 0 < port < 65536:
-            raise UsageError(f"passivity-cbf: error: argument {option}: not a port: {port}")
+            raise fail(option, f"not a port: {port}")
     ports = [options.port] + ([] if options.no_rerun else [options.rerun_grpc_port, options.rerun_web_port])
     if len(set(ports)) < len(ports):
         raise UsageError(f"passivity-cbf: error: --port, --rerun-grpc-port and --rerun-web-port must differ, got {ports}")
-    if not options.control_rate > 0:
-        raise UsageError(f"passivity-cbf: error: argument --control-rate: must be positive, got {options.control_rate}")
+    check_positive(("--control-rate", options.control_rate))
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     app = App(options)
