@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import piqp
 
 from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, nominal_input
 from controllers.barrier import manipulability_row
@@ -110,7 +109,7 @@ def time_floor(session: Session, states: list[BenchState], params: Params, repea
             pin_done = time.perf_counter()
             solver = solvers.get(h_u.shape[0])
             if solver is None:
-                solver = solvers[h_u.shape[0]] = piqp.DenseSolver()
+                solver = solvers[h_u.shape[0]] = proposed.solver.configured_piqp()
             solver.setup(P, c, G=G, h_l=h_l, h_u=h_u)
             solver.solve()
             done = time.perf_counter()

@@ -100,8 +100,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if path is not None:
             check_writable(path, option)
     scenario = get_scenario(args.scenario)
-    session = Session(scenario, controller_name=args.controller, params=params, control_rate=args.control_rate,
-                      sim_dt=args.sim_dt, goal=_goal(args, scenario))  # fmt: skip
+    try:
+        session = Session(scenario, controller_name=args.controller, params=params, control_rate=args.control_rate,
+                          sim_dt=args.sim_dt, goal=_goal(args, scenario))  # fmt: skip
+    except ValueError as err:  # rates the session refuses: too fast, or too many plant steps per tick
+        raise UsageError(f"passivity-cbf: error: argument --control-rate/--sim-dt: {err}") from None
 
     recs, buffer = [], telemetry.TickBuffer(block=500)
     if args.record is not None:
@@ -143,7 +146,8 @@ def format_summary(s: dict) -> str:
         f"  μ: min {num(s['min_mu'])} (ε = {s['epsilon']}), {s['steps_mu_below_eps']} steps below ε",
         f"  V: {num(s['v_start'])} → {num(s['v_end'])}, largest rise per step {num(s['max_v_increase'])}",
         f"  V̇: max {num(s['max_vdot'])}, {s['steps_vdot_positive']} steps with V̇ > 1e-6",
-        f"  QP failures {s['qp_failures']}, fallback steps {s['fallback_steps']}, max |τ| {num(s['max_abs_tau'])} N·m",
+        f"  QP failures {s['qp_failures']}, fallback steps {s['fallback_steps']}, max |τ| {num(s['max_abs_tau'])} N·m, "
+        f"joint limit hit on {s['joint_limit_steps']} steps",
         f"  goal error {num(s['final_goal_position_error_m'])} m, reference error "
         f"{num(s['final_reference_position_error_m'])} m",
         f"  step time: median {num(t['median'], '.0f')} µs, p99 {num(t['p99'], '.0f')} µs, max {num(t['max'], '.0f')} µs",

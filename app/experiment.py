@@ -12,6 +12,7 @@ import numpy as np
 from .session import Session, Tick
 
 VDOT_TOLERANCE = 1e-6  # V̇ above this counts as a passivity violation, W
+MU_TOLERANCE = 1e-6  # μ below ε by more than this counts (the CBF holds μ at ε up to solver round-off)
 
 
 @dataclass
@@ -29,6 +30,7 @@ class RunStats:
     qp_failures: int = 0
     fallback_steps: int = 0
     max_abs_tau: float = 0.0
+    joint_limit_steps: int = 0
     step_times_s: list[float] = field(default_factory=list)
 
     def add(self, tick: Tick, epsilon: float) -> None:
@@ -40,20 +42,21 @@ class RunStats:
         self.v_last = c.V
         self.steps += 1
         self.min_mu = min(self.min_mu, c.mu)
-        self.steps_mu_below_eps += c.mu < epsilon
+        self.steps_mu_below_eps += c.mu < epsilon - MU_TOLERANCE
         self.max_vdot = max(self.max_vdot, c.Vdot)
         self.steps_vdot_positive += c.Vdot > VDOT_TOLERANCE
         failed = c.qp_status not in ("solved", "none")
         self.qp_failures += failed
         self.fallback_steps += c.fallback
         self.max_abs_tau = max(self.max_abs_tau, float(np.max(np.abs(c.tau))))
+        self.joint_limit_steps += tick.joint_limit
         self.step_times_s.append(tick.step_time_s)
 
 
 def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall_s: float) -> dict:
     """The run summary: every DESIGN §7 field, JSON-safe (non-finite numbers become null)."""
     us = np.asarray(stats.step_times_s) * 1e6 if stats.step_times_s else np.full(1, np.nan)
-    tool_p = session.sim.tool_position()
+    tool_p = session.robot.tool_pose(session.sim.state()[0]).translation
     summary = {
         "controller": session.controller_name,
         "scenario": session.scenario.name,
@@ -71,6 +74,7 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
         "qp_failures": stats.qp_failures,
         "fallback_steps": stats.fallback_steps,
         "max_abs_tau": stats.max_abs_tau,
+        "joint_limit_steps": stats.joint_limit_steps,
         "final_goal_position_error_m": float(np.linalg.norm(tool_p - session.goal.p)),
         "final_reference_position_error_m": float(np.linalg.norm(tool_p - session.reference.p)),
         "diverged": diverged_at is not None,

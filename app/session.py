@@ -32,6 +32,8 @@ from .sim import ROBOT_XML, Sim
 
 MAX_JOINT_SPEED = 50.0  # rad/s: beyond this a run has blown up (DESIGN §6)
 MAX_TORQUE = 1e5  # N·m
+MAX_CONTROL_RATE = 100_000.0  # Hz
+MAX_SUBSTEPS = 10_000  # plant steps per control period
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +51,7 @@ class Tick:
     diverged: bool  # the torque or the state after the tick is non-finite or absurd
     terms_time_s: float  # wall time of RobotModel.terms
     step_time_s: float  # wall time of terms + controller step
+    joint_limit: bool = False  # MuJoCo enforced a joint range during the tick (a force the model omits)
 
 
 @dataclass
@@ -77,8 +80,12 @@ class Session:
             raise ValueError(f"control rate must be a positive number of Hz, got {self.control_rate!r}")
         if not (math.isfinite(self.sim_dt) and self.sim_dt > 0):
             raise ValueError(f"sim step must be a positive number of seconds, got {self.sim_dt!r}")
+        if self.control_rate > MAX_CONTROL_RATE:
+            raise ValueError(f"control rate must be at most {MAX_CONTROL_RATE:g} Hz, got {self.control_rate!r}")
         self.dt = 1.0 / self.control_rate
         self.substeps = max(1, round(self.dt / self.sim_dt))
+        if self.substeps > MAX_SUBSTEPS:
+            raise ValueError(f"a control period of {self.dt:g} s is over {MAX_SUBSTEPS} plant steps of {self.sim_dt:g} s")
         self.robot = RobotModel.from_mjcf(ROBOT_XML)
         self.sim = Sim(self.robot.joint_names, timestep=self.dt / self.substeps)
         if self.goal is None:
@@ -159,27 +166,29 @@ class Session:
     def tick(self) -> Tick:
         """Run one control period and report it."""
         self._apply_requests()
+        controller = self.controller(self.controller_name)
         q, v = self.sim.state()
         start = time.perf_counter()
         terms = self.robot.terms(q, v)
         terms_done = time.perf_counter()
         ref, goal, params = self.reference, self.goal, self.params
         u_nom = nominal_input(ref, goal, params.kp_ref, params.kd_ref)
-        command = self.controller(self.controller_name).step(terms, ref, u_nom, params)
+        command = controller.step(terms, ref, u_nom, params)
         done = time.perf_counter()
         tau = command.tau
         # `not (x <= limit)` is also true for NaN, so one comparison per quantity covers non-finite values.
         diverged = not (np.abs(tau).max() <= MAX_TORQUE)
+        joint_limit = False
         if not diverged:
             self.sim.set_torque(tau)
-            self.sim.step(self.substeps)
+            joint_limit = self.sim.step(self.substeps)
             self.reference = ref.integrate(command.u_r, self.dt)
             q_next, v_next = self.sim.state()
             diverged = not (np.abs(v_next).max() <= MAX_JOINT_SPEED and math.isfinite(q_next.sum())
                             and math.isfinite(self.reference.xi.sum()))  # fmt: skip
         tick = Tick(
             t=self.time, q=q, v=v, tool_R=terms.R, tool_p=terms.p, reference=ref, goal=goal, command=command,
-            diverged=diverged, terms_time_s=terms_done - start, step_time_s=done - start,
+            diverged=diverged, terms_time_s=terms_done - start, step_time_s=done - start, joint_limit=joint_limit,
         )  # fmt: skip
         self.time += self.dt
         return tick

@@ -89,13 +89,18 @@ class Sim:
         if not self._push.any():
             self.data.xfrc_applied[self._tool_body] = 0.0
 
-    def step(self, n: int = 1) -> None:
-        """Advance n plant steps with the current torque and push."""
+    def step(self, n: int = 1) -> bool:
+        """Advance n plant steps with the current torque and push; True if a joint range was enforced.
+
+        The arm's geoms do not collide, so every MuJoCo constraint row is a joint limit."""
         pushing = self._push.any()
+        limited = False
         for _ in range(n):
             if pushing:
                 self._apply_push()
             mujoco.mj_step(self.model, self.data)
+            limited = limited or self.data.nefc > 0
+        return limited
 
     def tool_position(self) -> np.ndarray:
         return self.data.site_xpos[self._site].copy()

@@ -11,11 +11,11 @@ import numpy as np
 from .base import Command, Controller
 from .damped_ls import DampedLeastSquares
 from .params import CONTROLLER_NAMES, ParamError, Params, check_controller
-from .passivity import storage, task_error
+from .passivity import task_error
 from .proposed import Proposed
 from .qp import QpSolver
 from .reference import Goal, ReferenceState, nominal_input, pose_error
-from .robot import ModelError, RobotModel, Terms
+from .robot import ModelError, NonFiniteState, RobotModel, Terms
 from .standard_qp import StandardQP
 from .unconstrained import Unconstrained
 
@@ -33,7 +33,7 @@ def make_controller(name: str, posture: np.ndarray) -> Controller:
 
 
 __all__ = [
-    "CONTROLLER_NAMES", "Command", "Controller", "Goal", "ModelError", "ParamError", "Params", "QpSolver",
+    "CONTROLLER_NAMES", "Command", "Controller", "Goal", "ModelError", "NonFiniteState", "ParamError", "Params", "QpSolver",
     "ReferenceState", "RobotModel", "Terms", "check_controller", "make_controller", "nominal_input",
-    "pose_error", "storage", "task_error",
+    "pose_error", "task_error",
 ]  # fmt: skip

@@ -68,7 +68,7 @@ class Controller(ABC):
         qp = decision.qp
         use_fallback = (qp is not None and not qp.solved) or not math.isfinite(decision.tau.sum())
         if use_fallback:
-            decision = fallback(terms, u_nom, params, qp)
+            decision = fallback(terms, reference, params, qp)
         return Command(
             controller=self.name,
             tau=decision.tau,
@@ -92,14 +92,23 @@ class Controller(ABC):
         """τ, the q̈ it produces, u_r, and the QP outcome if any."""
 
 
-def fallback(terms: Terms, u_nom: np.ndarray, params: Params, qp: QpSolution | None) -> Decision:
-    """Safe torque when a QP fails: gravity compensation plus joint damping, τ = g − d v.
+def fallback(terms: Terms, reference: ReferenceState, params: Params, qp: QpSolution | None) -> Decision:
+    """Safe command when a QP fails or a law gives a non-finite torque.
 
-    The reference keeps its nominal input. No task-space guarantee holds on such a step; the Command
-    reports `fallback=True` and the run counts it.
+    τ = C v + g − M (k v): gravity and Coriolis compensation with inertia-scaled joint damping, so under
+    the model q̈ = −k v (k = `d_fallback`, 1/s). Damping as a plain torque −d v would be unstable at 1 kHz:
+    explicit integration needs dt·d·λmax(M⁻¹) < 2, and the wrist's inertia is ~6e-4 kg·m². The reference
+    brakes (u_r = −K_D^ref ξ_r), which stays finite whatever the goal. No task-space guarantee holds on such
+    a step; the Command reports `fallback=True` and a run counts it.
     """
-    tau = terms.g - params.d_fallback * terms.v
-    return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=u_nom, qp=qp)
+    qdd = -params.d_fallback * terms.v
+    return Decision(tau=inverse_dynamics(terms, qdd), qdd=qdd, u_r=-params.kd_ref * reference.xi, qp=qp)
+
+
+def unsolved(terms: Terms, qp: QpSolution) -> Decision:
+    """What a QP controller returns when its solve failed; `Controller.step` replaces it by `fallback`."""
+    nan = np.full_like(terms.v, np.nan)
+    return Decision(tau=nan, qdd=nan, u_r=np.full(6, np.nan), qp=qp)
 
 
 def inverse_dynamics(terms: Terms, qdd: np.ndarray) -> np.ndarray:

@@ -1,14 +1,14 @@
-"""Damped least-squares task-space control (the paper's eq. 12 baseline).
+"""Damped least-squares task-space control (the paper's eq. 12 baseline, as in the authors' code).
 
-The unconstrained law's task acceleration, with the dynamically consistent inverse damped
-(J̄_δ = M⁻¹ Jᵀ (J M⁻¹ Jᵀ + δI)⁻¹), resolved to joints by the kinematic damped pseudo-inverse
-J_δ† = Jᵀ (J Jᵀ + δI)⁻¹ with a null-space posture term toward q₀:
+The unconstrained law with the dynamically consistent inverse J̄ replaced by the kinematic damped
+pseudo-inverse J_δ† = Jᵀ (J Jᵀ + δI)⁻¹ wherever it multiplies the error or gravity, and a null-space
+posture torque toward q₀:
 
-    a_des = u_r − Q J̄_δ x̃̇ − J M⁻¹ Jᵀ (e + K_D x̃̇)
-    q̈ = J_δ† (a_des − J̇ v) + (I − J_δ† J)(−k_post (q − q₀) − D_null v),   τ = M q̈ + C v + g.
+    f_des = Λ u_r + Λ Q (v − J_δ† x̃̇) + J_δ†ᵀ g − e − K_D x̃̇
+    τ = Jᵀ f_des + (I − Jᵀ J_δ†ᵀ) τ₀,   τ₀ = −D_null v − k_post (q − q₀).
 
-Away from singularities (δ → 0) this is the unconstrained law; near one it stays finite but the task
-residual is no longer zero, so V̇ > 0 happens and nothing keeps μ ≥ ε.
+Λ is still the exact task inertia, so τ grows near singularities; the residual is no longer zero, so
+V̇ > 0 happens, and nothing keeps μ ≥ ε.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .barrier import BarrierRow
-from .base import Controller, Decision, inverse_dynamics
+from .base import Controller, Decision, forward_dynamics
 from .params import Params
 from .passivity import TaskError, kd_vector
 from .robot import Terms
@@ -30,10 +30,10 @@ class DampedLeastSquares(Controller):
 
     def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
                  params: Params) -> Decision:  # fmt: skip
-        J, delta, eye6 = terms.J, params.delta, np.eye(6)
-        Jbar_delta = terms.solve_M(J.T) @ np.linalg.inv(terms.Lambda_inv + delta * eye6)
-        a_des = u_nom - terms.Q @ (Jbar_delta @ err.xdot) - terms.Lambda_inv @ (err.e + kd_vector(params) * err.xdot)
-        J_pinv = J.T @ np.linalg.inv(J @ J.T + delta * eye6)
-        qdd0 = -params.k_posture * (terms.q - self.posture) - params.d_null * terms.v
-        qdd = J_pinv @ (a_des - terms.Jdot_v) + qdd0 - J_pinv @ (J @ qdd0)
-        return Decision(tau=inverse_dynamics(terms, qdd), qdd=qdd, u_r=u_nom, qp=None)
+        J, L = terms.J, terms.Lambda
+        J_pinv = J.T @ np.linalg.inv(J @ J.T + params.delta * np.eye(6))
+        f_des = (L @ u_nom + L @ (terms.Q @ (terms.v - J_pinv @ err.xdot)) + J_pinv.T @ terms.g - err.e
+                 - kd_vector(params) * err.xdot)  # fmt: skip
+        tau0 = -params.d_null * terms.v - params.k_posture * (terms.q - self.posture)
+        tau = J.T @ f_des + tau0 - J.T @ (J_pinv.T @ tau0)
+        return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=u_nom, qp=None)

@@ -39,8 +39,8 @@ class Params:
     alpha2: float = 20.0  # ECBF gain on ḣ, 1/s
     delta: float = 1e-3  # damping of the damped least-squares inverse
     d_null: float = 1.0  # null-space joint damping, N·m·s/rad
-    k_posture: float = 10.0  # damped_ls null-space posture stiffness toward q₀, 1/s²
-    d_fallback: float = 5.0  # joint damping of the fallback torque, N·m·s/rad
+    k_posture: float = 5.0  # damped_ls null-space posture stiffness toward q₀, N·m/rad (paper's code)
+    d_fallback: float = 20.0  # fallback joint damping rate: q̈ = −d v, 1/s (needs d·dt < 2)
     vdot_row_min_speed: float = 1e-9  # below this ‖x̃̇‖ the V̇ ≤ 0 row is dropped (it is 0 ≤ 0)
 
     def __post_init__(self) -> None:

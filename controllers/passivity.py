@@ -67,11 +67,6 @@ def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
                      residual=Residual(A_qdd, -terms.Lambda, r0))  # fmt: skip
 
 
-def storage(terms: Terms, ref: ReferenceState, params: Params) -> float:
-    """V at this tick."""
-    return task_error(terms, ref, params).V
-
-
 @kernel
 def _task_error(xi, p, R, ref_xi, ref_p, ref_R, Lambda, J, Jdot_v, Q, Jbar, kp, k_R, kd_lin, kd_ang):  # noqa: ANN001, ANN202
     xdot = xi - ref_xi

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .barrier import BarrierRow
-from .base import Controller, Decision, inverse_dynamics
+from .base import Controller, Decision, inverse_dynamics, unsolved
 from .jit import kernel
 from .params import Params
 from .passivity import TaskError
@@ -48,7 +48,7 @@ class Proposed(Controller):
         nv = terms.v.shape[0]
         qp = self.solver.solve_stacked(*self.problem(terms, err, barrier, u_nom, params))
         if not qp.solved:
-            return Decision(tau=terms.g, qdd=np.zeros(nv), u_r=u_nom, qp=qp)
+            return unsolved(terms, qp)
         qdd, u_r = qp.x[:nv], qp.x[nv:]
         return Decision(
             tau=inverse_dynamics(terms, qdd),

@@ -56,16 +56,19 @@ class QpSolver:
     def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10, max_iter: int = 100) -> None:
         self._settings = (eps_abs, eps_rel, max_iter)
         self._solvers: dict[tuple[int, int], tuple[piqp.DenseSolver, np.ndarray]] = {}
-        self.eps_abs = eps_abs
 
-    def _new_solver(self, n: int, m: int) -> tuple[piqp.DenseSolver, np.ndarray]:
-        """A solver for n variables and m rows, and its lower bounds (−∞: the rows are one-sided)."""
+    def configured_piqp(self) -> piqp.DenseSolver:
+        """A bare piqp solver with this wrapper's settings (the benchmark's floor uses it too)."""
         solver = piqp.DenseSolver()
         eps_abs, eps_rel, max_iter = self._settings
         solver.settings.eps_abs = eps_abs
         solver.settings.eps_rel = eps_rel
         solver.settings.max_iter = max_iter
-        entry = self._solvers[(n, m)] = (solver, np.full(m, -np.inf))
+        return solver
+
+    def _new_solver(self, n: int, m: int) -> tuple[piqp.DenseSolver, np.ndarray]:
+        """A solver for n variables and m rows, and its lower bounds (−∞: the rows are one-sided)."""
+        entry = self._solvers[(n, m)] = (self.configured_piqp(), np.full(m, -np.inf))
         return entry
 
     def solve(self, objective: Objective, constraints: list[Constraint]) -> QpSolution:

@@ -44,10 +44,11 @@ class Terms(NamedTuple):
     mu_dot: float  # μ̇ = J_μ v
     Jdot_mu_v: float  # J̇_μ v
     Minv: np.ndarray  # (nv, nv) M⁻¹
-    Lambda: np.ndarray  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹
+    Lambda: np.ndarray  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹; its pseudo-inverse when `singular`
     Lambda_inv: np.ndarray  # (6, 6) J M⁻¹ Jᵀ
     Jbar: np.ndarray  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
     Q: np.ndarray  # (6, nv) J M⁻¹ C − J̇
+    singular: bool  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
 
     def solve_M(self, rhs: np.ndarray) -> np.ndarray:
         """M⁻¹ rhs."""
@@ -56,6 +57,10 @@ class Terms(NamedTuple):
 
 class ModelError(ValueError):
     """The MJCF cannot be used as the controller's model."""
+
+
+class NonFiniteState(ValueError):
+    """`RobotModel.terms` was given a non-finite q or v (a run that has already blown up)."""
 
 
 class RobotModel:
@@ -70,8 +75,9 @@ class RobotModel:
         self.nv = model.nv
         self.tool_frame = tool_frame
         self._fid = model.getFrameId(tool_frame)
-        self._data = model.createData()
-        self._data_fd = model.createData()
+        self._data = model.createData()  # the tick's pass
+        self._data_fd = model.createData()  # the tick's pass at q + h v
+        self._data_query = model.createData()  # tool_pose and manipulability, kept apart from the tick
         self._hessian_order = self._detect_hessian_order()
 
     @classmethod
@@ -91,15 +97,17 @@ class RobotModel:
         """All model quantities at (q, v), computed once."""
         q = np.array(q, dtype=float)
         v = np.array(v, dtype=float)
+        if not (math.isfinite(q.sum()) and math.isfinite(v.sum())):
+            raise NonFiniteState(f"non-finite state q={q}, v={v}")
         d = self._data
         J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)
-        (M, Minv, C, g, nle, Lambda, Lambda_inv, Jbar, Q, R, p, xi, Jdot_v, mu, J_mu, Jdot_mu, mu_dot,
+        (M, Minv, C, g, nle, Lambda, Lambda_inv, Jbar, Q, singular, R, p, xi, Jdot_v, mu, J_mu, Jdot_mu, mu_dot,
          Jdot_mu_v) = _task_space(d.M, d.C, d.g, d.nle, d.oMf[self._fid].homogeneous, J, Jdot, H, J1, H1, h, v,
                                   self._hessian_order == "F")  # fmt: skip
         return Terms(
             q=q, v=v, M=M, C=C, g=g, nle=nle, J=J, Jdot=Jdot, Jdot_v=Jdot_v, R=R, p=p, xi=xi, mu=mu, J_mu=J_mu,
             Jdot_mu=Jdot_mu, mu_dot=mu_dot, Jdot_mu_v=Jdot_mu_v, Minv=Minv, Lambda=Lambda, Lambda_inv=Lambda_inv,
-            Jbar=Jbar, Q=Q,
+            Jbar=Jbar, Q=Q, singular=singular,
         )  # fmt: skip
 
     def pinocchio_pass(self, q: np.ndarray, v: np.ndarray) -> tuple:
@@ -107,7 +115,8 @@ class RobotModel:
 
         Fills the main Data (M, C, g, nle, placements) and returns the tool's J, J̇ and kinematic
         Hessian H at q, and J1, H1 at q + h v: J̇_μ is the forward difference of ∂μ/∂q along v over 1e-7 rad
-        in joint space (relative error ≈ 1e-7, stateless, no lag). h = 0 at rest.
+        in joint space (stateless, no lag; against a central difference its relative error is ~1e-7 around
+        μ ≈ ε and up to ~1e-4 as μ → 0, where it does not matter). h = 0 at rest.
         """
         m, d, d1, fid = self.model, self._data, self._data_fd, self._fid
         pin.computeAllTerms(m, d, q, v)  # M, nle, g, joint Jacobians and placements
@@ -129,12 +138,12 @@ class RobotModel:
 
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """Tool pose at q (forward kinematics only)."""
-        pin.framesForwardKinematics(self.model, self._data_fd, np.asarray(q, dtype=float))
-        return pin.SE3(self._data_fd.oMf[self._fid])
+        pin.framesForwardKinematics(self.model, self._data_query, np.asarray(q, dtype=float))
+        return pin.SE3(self._data_query.oMf[self._fid])
 
     def manipulability(self, q: np.ndarray) -> float:
         """μ(q) = sqrt(det(J Jᵀ)) of the tool Jacobian."""
-        d = self._data_fd
+        d = self._data_query
         pin.computeJointJacobians(self.model, d, np.asarray(q, dtype=float))
         J = pin.getFrameJacobian(self.model, d, self._fid, _LWA)
         return _mu(J)
@@ -222,11 +231,17 @@ def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def _spd_inverse(A: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive (semi)definite matrix; pseudo-inverse once it is singular."""
+def _spd_inverse(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Inverse of a symmetric positive (semi)definite matrix, and whether it was singular (then the
+    pseudo-inverse; all NaN if A is not finite, which the QP layer's input check catches)."""
     L, ok = _cholesky(A)
-    inv = _cho_solve(L, np.eye(A.shape[0])) if ok else np.linalg.pinv(A)
-    return 0.5 * (inv + inv.T)
+    if ok:
+        inv = _cho_solve(L, np.eye(A.shape[0]))
+    elif np.isfinite(A).all():
+        inv = np.linalg.pinv(A)
+    else:
+        return np.full(A.shape, np.nan), True
+    return 0.5 * (inv + inv.T), not ok
 
 
 @kernel
@@ -257,15 +272,15 @@ def _mu_and_gradient(J: np.ndarray, H: np.ndarray, hessian_fortran: bool) -> tup
 @kernel
 def _task_space(M_upper, C, g, nle, pose, J, Jdot, H, J1, H1, h, v, hessian_fortran):  # noqa: ANN001, ANN202
     """Everything `Terms` holds besides (q, v, J, J̇), in its field order from M on: M, M⁻¹ (Cholesky),
-    C, g, nle (copies), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, the tool's R and p (from the 4×4
+    C, g, nle (copies), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, singular, the tool's R and p (4×4
     pose), ξ = J v, J̇ v, μ, ∂μ/∂q, d/dt ∂μ/∂q as the forward difference to (J1, H1) a step h along v
     (h = 0: at rest, the rate is 0), μ̇ and J̇_μ v."""
     M = _symmetric(M_upper)
-    Minv = _spd_inverse(M)
+    Minv = _spd_inverse(M)[0]
     Minv_JT = Minv @ J.T
     Lambda_inv = J @ Minv_JT
     Lambda_inv = 0.5 * (Lambda_inv + Lambda_inv.T)
-    Lambda = _spd_inverse(Lambda_inv)
+    Lambda, singular = _spd_inverse(Lambda_inv)
     Cc = np.empty(C.shape)  # a C-ordered copy of pinocchio's (column-major, reused) buffer
     Cc[:, :] = C
     Q = J @ (Minv @ Cc) - Jdot
@@ -275,5 +290,5 @@ def _task_space(M_upper, C, g, nle, pose, J, Jdot, H, J1, H1, h, v, hessian_fort
         Jdot_mu = (_mu_and_gradient(J1, H1, hessian_fortran)[1] - J_mu) / h
     R = np.ascontiguousarray(pose[:3, :3])
     p = pose[:3, 3].copy()
-    return (M, Minv, Cc, g.copy(), nle.copy(), Lambda, Lambda_inv, Minv_JT @ Lambda, Q,
+    return (M, Minv, Cc, g.copy(), nle.copy(), Lambda, Lambda_inv, Minv_JT @ Lambda, Q, singular,
             R, p, J @ v, Jdot @ v, mu, J_mu, Jdot_mu, J_mu @ v, Jdot_mu @ v)  # fmt: skip

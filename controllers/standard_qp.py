@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .barrier import BarrierRow
-from .base import Controller, Decision, inverse_dynamics
+from .base import Controller, Decision, inverse_dynamics, unsolved
 from .params import Params
 from .passivity import TaskError
 from .proposed import ACTIVE_MULTIPLIER
@@ -32,6 +32,6 @@ class StandardQP(Controller):
         cbf = Constraint(G=-barrier.a[None, :], h=np.array([-barrier.b]))
         qp = self.solver.solve(Objective(task.P + joint.P, task.c + joint.c), [cbf])
         if not qp.solved:
-            return Decision(tau=terms.g, qdd=np.zeros_like(terms.v), u_r=u_nom, qp=qp)
+            return unsolved(terms, qp)
         return Decision(tau=inverse_dynamics(terms, qp.x), qdd=qp.x, u_r=u_nom, qp=qp,
                         cbf_active=bool(qp.duals[0] > ACTIVE_MULTIPLIER))  # fmt: skip

@@ -9,7 +9,7 @@ import pinocchio as pin
 from app.sim import ROBOT_XML, SCENE_XML
 
 
-def test_plant_has_no_hidden_forces_or_limits() -> None:
+def test_plant_has_no_hidden_forces_or_torque_limits() -> None:
     m = mujoco.MjModel.from_xml_path(str(SCENE_XML))
     assert m.nq == m.nv == m.nu == 7
     assert np.all(m.dof_damping == 0) and np.all(m.dof_armature == 0) and np.all(m.dof_frictionloss == 0)

@@ -32,6 +32,9 @@ def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         (["--duration", "0"], "--duration"),
         (["--duration", "-3"], "--duration"),
         (["--control-rate", "0"], "--control-rate"),
+        (["--control-rate", "1e-6"], "--control-rate"),
+        (["--control-rate", "1e7"], "--control-rate"),
+        (["--sim-dt", "1e-12"], "--sim-dt"),
         (["--summary", "/nonexistent-dir/summary.json"], "--summary"),
         (["--record", "/nonexistent-dir/run.rrd"], "--record"),
         (["--summary", "/tmp"], "--summary"),
@@ -64,7 +67,8 @@ def test_summary_has_every_contract_field(tmp_path: Path) -> None:
     s = json.loads(summary.read_text())
     fields = ("controller scenario duration_s control_rate_hz steps epsilon min_mu steps_mu_below_eps max_vdot "
               "steps_vdot_positive max_v_increase v_start v_end qp_failures fallback_steps max_abs_tau "
-              "final_goal_position_error_m final_reference_position_error_m diverged diverged_at_s").split()  # fmt: skip
+              "final_goal_position_error_m final_reference_position_error_m diverged diverged_at_s "
+              "joint_limit_steps").split()  # fmt: skip
     assert set(fields) <= set(s)
     assert set(s["step_time_us"]) == {"median", "p99", "max"}
     assert s["controller"] == "proposed" and s["scenario"] == "reachable" and s["steps"] == 200

@@ -30,6 +30,17 @@ def scenario_state(robot: RobotModel, q: np.ndarray, v: np.ndarray, rng: np.rand
 NONSINGULAR = [(q, v) for q, v in random_states(40, seed=7, spread=0.8)][:20]
 
 
+def test_states_exercise_both_rows(robot: RobotModel) -> None:
+    """The constraint tests below mean something only if the rows bind on some of their states."""
+    rng = np.random.default_rng(0)
+    ctrl = make_controller("proposed", Q0_PAPER)
+    cmds = []
+    for q, v in NONSINGULAR:
+        t, ref, u_nom = scenario_state(robot, q, v, rng)
+        cmds.append(ctrl.step(t, ref, u_nom, PARAMS.with_(epsilon=min(0.03, 0.9 * t.mu))))
+    assert sum(c.cbf_active for c in cmds) >= 5 and sum(c.passivity_active for c in cmds) >= 2
+
+
 @pytest.mark.parametrize("q, v", NONSINGULAR)
 def test_proposed_satisfies_passivity_and_barrier(robot: RobotModel, q: np.ndarray, v: np.ndarray) -> None:
     rng = np.random.default_rng(int(abs(q[0]) * 1e6))
@@ -80,15 +91,18 @@ def test_standard_qp_keeps_the_barrier_row(robot: RobotModel, q: np.ndarray, v: 
     assert np.allclose(cmd.u_r, u_nom)
 
 
-def test_damped_ls_matches_unconstrained_away_from_singularities(robot: RobotModel) -> None:
+def test_damped_ls_posture_acts_in_the_null_space(robot: RobotModel) -> None:
+    """The posture torque is projected by I − Jᵀ J_δ†ᵀ: moving q₀ changes τ only by Δτ with J_δ†ᵀ Δτ → 0
+    as δ → 0 (the task-space force is untouched), while the posture does change τ."""
     rng = np.random.default_rng(2)
     q, v = NONSINGULAR[0]
     t, ref, u_nom = scenario_state(robot, q, v, rng)
-    exact = make_controller("unconstrained", Q0_PAPER).step(t, ref, u_nom, PARAMS)
-    damped = make_controller("damped_ls", Q0_PAPER).step(t, ref, u_nom, PARAMS.with_(delta=1e-9))
-    # Same task acceleration (they differ only in the null space), hence the same V̇.
-    assert np.allclose(t.J @ damped.qdd, t.J @ exact.qdd, atol=1e-5)
-    assert damped.Vdot == pytest.approx(exact.Vdot, rel=1e-4, abs=1e-7)
+    params = PARAMS.with_(delta=1e-9)
+    a = make_controller("damped_ls", Q0_PAPER).step(t, ref, u_nom, params)
+    b = make_controller("damped_ls", Q0_PAPER + 0.3).step(t, ref, u_nom, params)
+    d_tau = b.tau - a.tau
+    assert np.linalg.norm(d_tau) > 0.05  # k_post · 0.3 rad, in the one null-space direction
+    assert np.linalg.norm(np.linalg.pinv(t.J).T @ d_tau) < 1e-6 * np.linalg.norm(d_tau)
 
 
 def test_every_controller_survives_a_singular_state(robot: RobotModel) -> None:
@@ -98,10 +112,11 @@ def test_every_controller_survives_a_singular_state(robot: RobotModel) -> None:
     assert t.mu < 1e-6
     ref = ReferenceState.at_rest(t.R, t.p + 0.01)
     u_nom = nominal_input(ref, Goal(R=t.R, p=t.p + 0.2), 2.0, 2.0)
+    assert t.singular is False or np.all(np.isfinite(t.Lambda))
     for name in CONTROLLER_NAMES:
         cmd = make_controller(name, Q0_PAPER).step(t, ref, u_nom, PARAMS)
         assert cmd.controller == name
-        assert np.all(np.isfinite(cmd.tau)) or cmd.fallback
+        assert np.all(np.isfinite(cmd.tau)) and np.all(np.isfinite(cmd.u_r))
 
 
 def test_failed_qp_falls_back(robot: RobotModel) -> None:
@@ -110,10 +125,28 @@ def test_failed_qp_falls_back(robot: RobotModel) -> None:
     t = robot.terms(q, v)
     broken = t._replace(J_mu=np.full(7, np.nan))
     ref = ReferenceState.at_rest(t.R, t.p)
+    ref = ref._replace(xi=np.full(6, 0.1))
     for name in ("standard_qp", "proposed"):
-        cmd = make_controller(name, Q0_PAPER).step(broken, ref, np.zeros(6), PARAMS)
+        cmd = make_controller(name, Q0_PAPER).step(broken, ref, np.full(6, np.nan), PARAMS)
         assert cmd.fallback and cmd.qp_status == "invalid_input"
-        assert np.allclose(cmd.tau, t.g - PARAMS.d_fallback * v)
+        assert np.allclose(cmd.qdd, -PARAMS.d_fallback * v)  # inertia-scaled damping ...
+        assert np.allclose(cmd.tau, t.M @ cmd.qdd + t.C @ v + t.g)  # ... with gravity and Coriolis compensated
+        assert np.allclose(cmd.u_r, -PARAMS.kd_ref * ref.xi)  # the reference brakes, finite even if u_nom is not
+
+
+def test_fallback_is_stable_in_closed_loop() -> None:
+    """Every QP of a 1 s run fails (w2 = 1e308 overflows P to inf, refused before piqp): the fallback alone
+    must keep the arm bounded and slow it down, at 1 kHz and at 300 Hz."""
+    from app import experiment
+    from app.scenarios import get_scenario
+    from app.session import Session
+
+    for rate in (1000.0, 300.0):
+        session = Session(get_scenario("paper"), params=PARAMS.with_(w2=1e308), control_rate=rate)
+        session.sim.reset(Q0_PAPER, np.full(7, 0.5))
+        s = experiment.run(session, 1.0)
+        assert not s["diverged"] and s["fallback_steps"] == s["steps"] == s["qp_failures"]
+        assert np.abs(session.sim.state()[1]).max() < 0.5 * np.exp(-10.0)
 
 
 def test_qp_solver_refuses_non_finite_bounds() -> None:

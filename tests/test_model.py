@@ -36,6 +36,9 @@ def test_terms_match_mujoco(robot: RobotModel, sim: Sim, q: np.ndarray, v: np.nd
     M, bias, J, p, R = mujoco_quantities(sim, q, v)
     assert rel_err(t.M, M) <= 1e-8
     assert rel_err(t.C @ v + t.g, bias) <= 1e-8
+    assert rel_err(t.nle, bias) <= 1e-8
+    assert rel_err(t.g, mujoco_quantities(sim, q, np.zeros(7))[1]) <= 1e-8  # bias at rest is gravity
+    assert np.allclose(t.Minv @ t.M, np.eye(7), atol=1e-9)
     assert rel_err(t.J, J) <= 1e-8
     assert np.allclose(t.p, p, atol=1e-12) and np.allclose(t.R, R, atol=1e-12)
 
@@ -87,3 +90,29 @@ def test_model_errors(tmp_path) -> None:
 
     with pytest.raises(ModelError, match="no MJCF"):
         RobotModel.from_mjcf(tmp_path / "missing.xml")
+
+
+def test_barrier_rate_matches_second_difference_of_mu(robot: RobotModel) -> None:
+    """ḧ = J_μ q̈ + J̇_μ v (what the ECBF row constrains) against the second central difference of μ along
+    q(s) = q + v s + ½ q̈ s², independent of the row's own formula."""
+    rng = np.random.default_rng(4)
+    for q, v in STATES[:6]:
+        qdd = rng.normal(0.0, 2.0, 7)
+        t = robot.terms(q, v)
+        h = 1e-4
+        mu = [robot.manipulability(q + v * s + 0.5 * qdd * s * s) for s in (-h, 0.0, h)]
+        hddot_fd = (mu[0] - 2 * mu[1] + mu[2]) / h**2
+        assert t.J_mu @ qdd + t.Jdot_mu_v == pytest.approx(hddot_fd, rel=1e-4, abs=1e-8)
+        assert t.mu_dot == pytest.approx((mu[2] - mu[0]) / (2 * h), rel=1e-6, abs=1e-10)
+
+
+def test_singular_and_non_finite_states(robot: RobotModel) -> None:
+    """Arm stretched straight up: J M⁻¹ Jᵀ is singular, flagged, and Λ stays finite (pseudo-inverse).
+    A non-finite state is refused with a named error, not a numba exception."""
+    from controllers import NonFiniteState
+
+    t = robot.terms(np.zeros(7), np.zeros(7))
+    assert t.mu < 1e-6 and t.singular and np.all(np.isfinite(t.Lambda))
+    assert not robot.terms(*STATES[0]).singular
+    with pytest.raises(NonFiniteState):
+        robot.terms(np.full(7, np.nan), np.zeros(7))

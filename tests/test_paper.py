@@ -33,11 +33,14 @@ def test_damped_ls_loses_passivity() -> None:
     s = run("damped_ls")
     assert s["min_mu"] < s["epsilon"]
     assert s["steps_vdot_positive"] > 0 and s["max_vdot"] > 1e-6
+    assert s["diverged"]
 
 
 def test_standard_qp_loses_passivity() -> None:
     s = run("standard_qp")
     assert s["steps_vdot_positive"] > 0 and s["max_vdot"] > 1e-6
+    assert s["steps_mu_below_eps"] == 0  # μ ≥ ε holds ...
+    assert s["diverged"]  # ... until the energy it injects blows the run up
 
 
 def test_proposed_keeps_both_guarantees() -> None:
@@ -46,6 +49,7 @@ def test_proposed_keeps_both_guarantees() -> None:
     assert s["min_mu"] >= 0.98 * s["epsilon"]
     assert s["max_vdot"] <= 1e-6 and s["steps_vdot_positive"] == 0
     assert s["qp_failures"] == 0 and s["fallback_steps"] == 0
+    assert s["joint_limit_steps"] == 0  # no force outside the model acted, so the V̇ reported is the plant's
     assert s["max_v_increase"] <= 1e-3 * s["v_start"]
     assert s["v_end"] < s["v_start"]
 
