@@ -23,6 +23,7 @@ from controllers import Goal, Params
 from .session import Session, Tick
 
 STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
+SPIN_BELOW_S = 0.002  # waits shorter than this are spent yielding, not sleeping
 _RING = 4096  # ticks kept for statistics (> 1 s at 1 kHz)
 
 
@@ -190,7 +191,9 @@ class LiveLoop:
             self._step_once.clear()
             now = time.perf_counter()
             if now < due:
-                time.sleep(min(due - now, 0.005))
+                # Yield (releasing the GIL) rather than sleep: a real sleep lets the virtual CPU idle, and the
+                # next tick then runs ~3× slower (cold caches; measured 390 vs 140 µs median at 1 kHz).
+                time.sleep(0.0 if due - now < SPIN_BELOW_S else min(due - now - SPIN_BELOW_S, 0.005))
                 continue
             behind = now - due
             if behind > self.max_lag_s:

@@ -66,7 +66,7 @@ class Controller(ABC):
         barrier = manipulability_row(terms, params)
         decision = self._control(terms, err, barrier, u_nom, params)
         qp = decision.qp
-        use_fallback = (qp is not None and not qp.solved) or not math.isfinite(decision.tau.sum())
+        use_fallback = (qp is not None and not qp.solved) or not math.isfinite(decision.tau.dot(decision.tau))
         if use_fallback:
             decision = fallback(terms, reference, params, qp)
         return Command(
@@ -77,7 +77,7 @@ class Controller(ABC):
             fallback=use_fallback,
             qp_status=qp.status if qp is not None else "none",
             V=err.V,
-            Vdot=err.vdot(decision.qdd, decision.u_r),
+            Vdot=float(err.vdot(decision.qdd, decision.u_r)),
             mu=terms.mu,
             h=barrier.h,
             cbf_active=decision.cbf_active,

@@ -31,7 +31,7 @@ class VdotRow(NamedTuple):
     b: float  # x̃̇ᵀ (Λ J̇ v + Λ Q J̄ x̃̇ + e)
 
     def __call__(self, qdd: np.ndarray, u_r: np.ndarray) -> float:
-        return float(self.a_qdd @ qdd + self.a_ur @ u_r + self.b)
+        return self.a_qdd.dot(qdd) + self.a_ur.dot(u_r) + self.b
 
 
 class Residual(NamedTuple):

@@ -44,7 +44,6 @@ class QpSolution(NamedTuple):
     x: np.ndarray | None
     status: str  # piqp's status name, or "invalid_input" when the inputs were refused
     solved: bool
-    iterations: int
     solve_time_s: float  # input check + piqp setup + solve
     duals: np.ndarray | None  # (rows,) multipliers of G x ≤ h, ≥ 0
     started_at: float  # time.perf_counter() when the solve began (lets callers time their QP build)
@@ -84,7 +83,7 @@ class QpSolver:
         start = time.perf_counter()
         n, m = c.shape[0], h.shape[0]
         if not (P.shape == (n, n) and G.shape == (m, n) and _all_finite(P, c, G, h)):
-            return QpSolution(None, "invalid_input", False, 0, time.perf_counter() - start, None, start)
+            return QpSolution(None, "invalid_input", False, time.perf_counter() - start, None, start)
         solver, no_lower_bound = self._solvers.get((n, m)) or self._new_solver(n, m)
         # piqp reads column-major P and G: P is symmetric, so its transpose view is the same matrix.
         if m:
@@ -98,7 +97,6 @@ class QpSolver:
             result.x.copy() if solved else None,  # result.x is a view into the solver's memory
             _STATUS_NAMES.get(status) or status.name.removeprefix("PIQP_").lower(),
             solved,
-            result.info.iter,
             time.perf_counter() - start,
             result.z_u.copy() if solved and m else None,
             start,

@@ -97,7 +97,7 @@ class RobotModel:
         """All model quantities at (q, v), computed once."""
         q = np.array(q, dtype=float)
         v = np.array(v, dtype=float)
-        if not (math.isfinite(q.sum()) and math.isfinite(v.sum())):
+        if not math.isfinite(q.dot(q) + v.dot(v)):  # one cheap test for NaN and ±inf in either
             raise NonFiniteState(f"non-finite state q={q}, v={v}")
         d = self._data
         J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)
@@ -123,9 +123,9 @@ class RobotModel:
         pin.computeCoriolisMatrix(m, d, q, v)  # C, and the Jacobians' time variation dJ
         pin.computeJointKinematicHessians(m, d)
         pin.updateFramePlacement(m, d, fid)
-        speed = math.sqrt(v @ v)
+        speed = math.sqrt(v.dot(v))
         h = 1e-7 / speed if speed > 0.0 else 0.0
-        pin.computeJointJacobians(m, d1, q + h * v)
+        pin.computeJointJacobians(m, d1, q + v * h)
         pin.computeJointKinematicHessians(m, d1)
         return (
             pin.getFrameJacobian(m, d, fid, _LWA),
