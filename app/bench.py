@@ -2,7 +2,8 @@
 
 States are taken along the `paper` scenario's trajectory under the proposed controller, so the ECBF and
 the V̇ row are active on part of them. Each controller is timed on every state (`repeat` passes after one
-warm-up pass): model terms, QP build (task error, barrier row, QP data), QP solve (input check, piqp setup
+warm-up pass; the floor and the four controllers interleaved state by state, so that the machine's speed
+drifting during the run affects all of them alike): model terms, QP build (task error, barrier row, QP data), QP solve (input check, piqp setup
 and solve) and the rest (torque, fallback check, diagnostics). The floor, in the same run: the pinocchio
 calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup + solve of the proposed QP
 at the same state. Closed-loop throughput: simulated seconds per wall second of a headless `run` of the
@@ -66,32 +67,8 @@ def collect_states(n_states: int, duration_s: float = 10.0) -> list[BenchState]:
     return states
 
 
-def time_controller(session: Session, name: str, states: list[BenchState], params: Params,
-                    repeat: int) -> dict[str, list[float]]:  # fmt: skip
-    """Per-step phase times (s) of one controller over `repeat` passes (plus one warm-up pass)."""
-    robot, controller = session.robot, session.controller(name)
-    phases: dict[str, list[float]] = {"total": [], "terms": [], "qp_build": [], "qp_solve": [], "rest": []}
-    u_noms = [nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref) for s in states]
-    for rep in range(repeat + 1):
-        for state, u_nom in zip(states, u_noms):
-            start = time.perf_counter()
-            terms = robot.terms(state.q, state.v)
-            terms_done = time.perf_counter()
-            command = controller.step(terms, state.reference, u_nom, params)
-            done = time.perf_counter()
-            if rep == 0:
-                continue
-            total, t_terms = done - start, terms_done - start
-            phases["total"].append(total)
-            phases["terms"].append(t_terms)
-            phases["qp_build"].append(command.build_time_s)
-            phases["qp_solve"].append(command.solve_time_s)
-            phases["rest"].append(total - t_terms - command.build_time_s - command.solve_time_s)
-    return phases
-
-
-def time_floor(session: Session, states: list[BenchState], params: Params, repeat: int) -> dict[str, list[float]]:
-    """The pinocchio calls alone, and a bare piqp solve of the proposed QP at each state (s)."""
+def _floor_problems(session: Session, states: list[BenchState], params: Params) -> list[tuple]:
+    """The proposed QP at each state, in piqp's own argument form (P, c, G, h_l, h_u)."""
     robot, proposed = session.robot, session.controller("proposed")
     problems = []
     for s in states:
@@ -100,23 +77,53 @@ def time_floor(session: Session, states: list[BenchState], params: Params, repea
         P, c, G, h = proposed.problem(terms, task_error(terms, s.reference, params), manipulability_row(terms, params),
                                       u_nom, params)  # fmt: skip
         problems.append((P.T, c, np.asfortranarray(G), np.full(h.shape[0], -np.inf), h))
-    solvers = {}
-    floor: dict[str, list[float]] = {"pinocchio": [], "piqp": []}
+    return problems
+
+
+def time_steps(session: Session, states: list[BenchState], params: Params, repeat: int) -> dict[str, dict]:
+    """Per-step times (s) of the floor and of every controller, interleaved state by state so that a
+    change in the machine's speed during the run affects all of them alike. One warm-up pass first.
+
+    Returns {"floor": {"pinocchio": [...], "piqp": [...]}, NAME: {"total", "terms", "qp_build", "qp_solve",
+    "rest": [...]}}."""
+    robot = session.robot
+    controllers = {name: session.controller(name) for name in CONTROLLER_NAMES}
+    piqp_solvers = {}
+    problems = _floor_problems(session, states, params)
+    u_noms = [nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref) for s in states]
+    out: dict[str, dict] = {"floor": {"pinocchio": [], "piqp": []}}
+    for name in controllers:
+        out[name] = {"total": [], "terms": [], "qp_build": [], "qp_solve": [], "rest": []}
     for rep in range(repeat + 1):
-        for s, (P, c, G, h_l, h_u) in zip(states, problems):
+        for state, u_nom, (P, c, G, h_l, h_u) in zip(states, u_noms, problems):
             start = time.perf_counter()
-            robot.pinocchio_pass(s.q, s.v)
+            robot.pinocchio_pass(state.q, state.v)
             pin_done = time.perf_counter()
-            solver = solvers.get(h_u.shape[0])
+            solver = piqp_solvers.get(h_u.shape[0])
             if solver is None:
-                solver = solvers[h_u.shape[0]] = proposed.solver.configured_piqp()
+                solver = piqp_solvers[h_u.shape[0]] = controllers["proposed"].solver.configured_piqp()
             solver.setup(P, c, G=G, h_l=h_l, h_u=h_u)
             solver.solve()
             done = time.perf_counter()
             if rep:
-                floor["pinocchio"].append(pin_done - start)
-                floor["piqp"].append(done - pin_done)
-    return floor
+                out["floor"]["pinocchio"].append(pin_done - start)
+                out["floor"]["piqp"].append(done - pin_done)
+            for name, controller in controllers.items():
+                start = time.perf_counter()
+                terms = robot.terms(state.q, state.v)
+                terms_done = time.perf_counter()
+                command = controller.step(terms, state.reference, u_nom, params)
+                done = time.perf_counter()
+                if rep == 0:
+                    continue
+                phases = out[name]
+                total, t_terms = done - start, terms_done - start
+                phases["total"].append(total)
+                phases["terms"].append(t_terms)
+                phases["qp_build"].append(command.build_time_s)
+                phases["qp_solve"].append(command.solve_time_s)
+                phases["rest"].append(total - t_terms - command.build_time_s - command.solve_time_s)
+    return out
 
 
 def closed_loop(duration_s: float, record: bool) -> float:
@@ -154,16 +161,15 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print) 
         "states": {"count": len(states), "cbf_active": sum(s.cbf_active for s in states),
                    "passivity_active": sum(s.passivity_active for s in states)},  # fmt: skip
     }
-    progress("bench: floor (pinocchio calls alone, one bare piqp solve) ...")
-    floor = time_floor(session, states, params, repeat)
-    floor_us = {k: percentiles(v) for k, v in floor.items()}
+    progress(f"bench: {len(states)} states × {repeat} passes, floor and the four controllers interleaved ...")
+    times = time_steps(session, states, params, repeat)
+    floor_us = {k: percentiles(v) for k, v in times["floor"].items()}
     floor_median = floor_us["pinocchio"]["median"] + floor_us["piqp"]["median"]
     result["floor"] = {"pinocchio_us": floor_us["pinocchio"], "piqp_us": floor_us["piqp"],
                        "median_sum_us": floor_median}  # fmt: skip
     result["controllers"] = {}
     for name in CONTROLLER_NAMES:
-        progress(f"bench: {name} ...")
-        phases = time_controller(session, name, states, params, repeat)
+        phases = times[name]
         total = percentiles(phases["total"])
         result["controllers"][name] = {
             "step_us": total,

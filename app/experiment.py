@@ -48,7 +48,8 @@ class RunStats:
         failed = c.qp_status not in ("solved", "none")
         self.qp_failures += failed
         self.fallback_steps += c.fallback
-        self.max_abs_tau = max(self.max_abs_tau, float(np.max(np.abs(c.tau))))
+        if c.tau.dot(c.tau) > self.max_abs_tau**2:  # max |τ_i| ≤ ‖τ‖: the exact max only when it can grow
+            self.max_abs_tau = max(self.max_abs_tau, float(np.abs(c.tau).max()))
         self.joint_limit_steps += tick.joint_limit
         self.step_times_s.append(tick.step_time_s)
 

@@ -11,6 +11,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,14 +31,13 @@ from controllers.base import Controller
 from .scenarios import Scenario
 from .sim import ROBOT_XML, Sim
 
-MAX_JOINT_SPEED = 50.0  # rad/s: beyond this a run has blown up (DESIGN §6)
-MAX_TORQUE = 1e5  # N·m
+MAX_JOINT_SPEED = 50.0  # ‖v‖, rad/s: beyond this a run has blown up (DESIGN §6)
+MAX_TORQUE = 1e5  # ‖τ‖, N·m
 MAX_CONTROL_RATE = 100_000.0  # Hz
 MAX_SUBSTEPS = 10_000  # plant steps per control period
 
 
-@dataclass(frozen=True, slots=True)
-class Tick:
+class Tick(NamedTuple):
     """One control period. State, reference and command are those at the start of the tick."""
 
     t: float  # simulated time at the start of the tick, s
@@ -93,6 +93,7 @@ class Session:
         self._controllers: dict[str, Controller] = {}
         self._lock = threading.Lock()
         self._requests = _Requests()
+        self._pending = False  # set after a request is stored; lets a tick skip the lock when nothing is asked
         self.reset()
         self.controller(self.controller_name)
 
@@ -114,10 +115,18 @@ class Session:
             if push is not None:
                 r.push = (np.array(push, dtype=float), float(push_duration))
             r.reset = r.reset or reset
+            self._pending = True
 
     def _apply_requests(self) -> None:
-        with self._lock:
-            r, self._requests = self._requests, _Requests()
+        if self._pending:
+            with self._lock:
+                r, self._requests, self._pending = self._requests, _Requests(), False
+            self._apply(r)
+        if self.time >= self._push_ends_at:
+            self.sim.set_push(np.zeros(3))
+            self._push_ends_at = math.inf
+
+    def _apply(self, r: _Requests) -> None:
         if r.controller is not None:
             self.controller_name = r.controller
         if r.params is not None:
@@ -130,9 +139,6 @@ class Session:
             force, duration = r.push
             self.sim.set_push(force)
             self._push_ends_at = self.time + duration
-        if self.time >= self._push_ends_at:
-            self.sim.set_push(np.zeros(3))
-            self._push_ends_at = math.inf
 
     # -- the loop ---------------------------------------------------------------------------------
 
@@ -176,16 +182,17 @@ class Session:
         command = controller.step(terms, ref, u_nom, params)
         done = time.perf_counter()
         tau = command.tau
-        # `not (x <= limit)` is also true for NaN, so one comparison per quantity covers non-finite values.
-        diverged = not (np.abs(tau).max() <= MAX_TORQUE)
+        # Euclidean norms; `not (x <= limit)` is also true for NaN, so one comparison covers non-finite values.
+        diverged = not (tau.dot(tau) <= MAX_TORQUE**2)
         joint_limit = False
         if not diverged:
             self.sim.set_torque(tau)
             joint_limit = self.sim.step(self.substeps)
             self.reference = ref.integrate(command.u_r, self.dt)
             q_next, v_next = self.sim.state()
-            diverged = not (np.abs(v_next).max() <= MAX_JOINT_SPEED and math.isfinite(q_next.sum())
-                            and math.isfinite(self.reference.xi.sum()))  # fmt: skip
+            xi_r = self.reference.xi
+            diverged = not (v_next.dot(v_next) <= MAX_JOINT_SPEED**2 and math.isfinite(q_next.dot(q_next))
+                            and math.isfinite(xi_r.dot(xi_r)))  # fmt: skip
         tick = Tick(
             t=self.time, q=q, v=v, tool_R=terms.R, tool_p=terms.p, reference=ref, goal=goal, command=command,
             diverged=diverged, terms_time_s=terms_done - start, step_time_s=done - start, joint_limit=joint_limit,

@@ -59,6 +59,10 @@ class Sim:
         self._site = self.model.site(tool_site).id
         self._tool_body = int(self.model.site_bodyid[self._site])
         self._push = np.zeros(3)
+        self._pushing = False
+        # Plain slices when the joints are contiguous in MuJoCo (they are for this arm): cheaper than fancy indexing.
+        self._qpos = _as_slice(self.map.qpos)
+        self._dof = _as_slice(self.map.dof)
 
     @property
     def time(self) -> float:
@@ -74,11 +78,12 @@ class Sim:
         self.data.qpos[self.map.qpos] = q
         self.data.qvel[self.map.dof] = 0.0 if v is None else v
         self._push[:] = 0.0
+        self._pushing = False
         mujoco.mj_forward(self.model, self.data)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, v) in the controller's joint order (copies)."""
-        return self.data.qpos[self.map.qpos].copy(), self.data.qvel[self.map.dof].copy()
+        return self.data.qpos[self._qpos].copy(), self.data.qvel[self._dof].copy()
 
     def set_torque(self, tau: np.ndarray) -> None:
         self.data.ctrl[self.map.actuator] = tau
@@ -86,17 +91,17 @@ class Sim:
     def set_push(self, force: np.ndarray) -> None:
         """A world-frame force (N) acting at the tool point until changed; zero to release."""
         self._push[:] = force
-        if not self._push.any():
+        self._pushing = bool(self._push.any())
+        if not self._pushing:
             self.data.xfrc_applied[self._tool_body] = 0.0
 
     def step(self, n: int = 1) -> bool:
         """Advance n plant steps with the current torque and push; True if a joint range was enforced.
 
         The arm's geoms do not collide, so every MuJoCo constraint row is a joint limit."""
-        pushing = self._push.any()
         limited = False
         for _ in range(n):
-            if pushing:
+            if self._pushing:
                 self._apply_push()
             mujoco.mj_step(self.model, self.data)
             limited = limited or self.data.nefc > 0
@@ -113,3 +118,10 @@ class Sim:
         lever = self.data.site_xpos[self._site] - self.data.xipos[self._tool_body]
         self.data.xfrc_applied[self._tool_body, :3] = self._push
         self.data.xfrc_applied[self._tool_body, 3:] = np.cross(lever, self._push)
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """`index` as a slice if it is a run of consecutive integers, else unchanged."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
