@@ -74,8 +74,8 @@ def _floor_problems(session: Session, states: list[BenchState], params: Params) 
     for s in states:
         terms = robot.terms(s.q, s.v)
         u_nom = nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref)
-        P, c, G, h = proposed.problem(terms, task_error(terms, s.reference, params), manipulability_row(terms, params),
-                                      u_nom, params)  # fmt: skip
+        P, c, G, h, _ = proposed.problem(terms, task_error(terms, s.reference, params),
+                                         manipulability_row(terms, params), u_nom, params)  # fmt: skip
         problems.append((P.T, c, np.asfortranarray(G), np.full(h.shape[0], -np.inf), h))
     return problems
 

@@ -52,6 +52,7 @@ class Decision(NamedTuple):
     qp: QpSolution | None
     cbf_active: bool = False
     passivity_active: bool = False
+    Vdot: float | None = None  # V̇ at this τ and u_r, if the controller computed it already
 
 
 class Controller(ABC):
@@ -77,7 +78,7 @@ class Controller(ABC):
             fallback=use_fallback,
             qp_status=qp.status if qp is not None else "none",
             V=err.V,
-            Vdot=float(err.vdot(decision.qdd, decision.u_r)),
+            Vdot=float(err.vdot(decision.qdd, decision.u_r) if decision.Vdot is None else decision.Vdot),
             mu=terms.mu,
             h=barrier.h,
             cbf_active=decision.cbf_active,

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .barrier import BarrierRow
-from .base import Controller, Decision, inverse_dynamics, unsolved
+from .base import Controller, Decision, unsolved
 from .jit import kernel
 from .params import Params
 from .passivity import TaskError
@@ -33,9 +33,9 @@ class Proposed(Controller):
         self.solver = solver or QpSolver()
 
     def problem(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+                params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:  # fmt: skip
         """The QP as data over x = (q̈, u_r): P (13, 13), c (13,), G (m, 13), h (m,) with G x ≤ h; row 0 is the
-        ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0."""
+        ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0; and whether all of it is finite."""
         speed = math.sqrt(err.xdot @ err.xdot)
         res, vdot = err.residual, err.vdot
         return _qp_data(
@@ -45,19 +45,26 @@ class Proposed(Controller):
 
     def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
                  params: Params) -> Decision:  # fmt: skip
-        nv = terms.v.shape[0]
-        qp = self.solver.solve_stacked(*self.problem(terms, err, barrier, u_nom, params))
+        P, c, G, h, finite = self.problem(terms, err, barrier, u_nom, params)
+        qp = self.solver.solve_stacked(P, c, G, h, finite=finite)
         if not qp.solved:
             return unsolved(terms, qp)
-        qdd, u_r = qp.x[:nv], qp.x[nv:]
-        return Decision(
-            tau=inverse_dynamics(terms, qdd),
-            qdd=qdd,
-            u_r=u_r,
-            qp=qp,
-            cbf_active=bool(qp.duals[0] > ACTIVE_MULTIPLIER),
-            passivity_active=bool(qp.duals.shape[0] > 1 and qp.duals[1] > ACTIVE_MULTIPLIER),
+        vdot = err.vdot
+        qdd, u_r, tau, Vdot, cbf_active, passivity_active = _unpack(
+            qp.x, qp.duals, terms.M, terms.nle, vdot.a_qdd, vdot.a_ur, vdot.b, ACTIVE_MULTIPLIER
         )
+        return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=qp, cbf_active=cbf_active,
+                        passivity_active=passivity_active, Vdot=Vdot)  # fmt: skip
+
+
+@kernel
+def _unpack(x, duals, M, nle, a_qdd, a_ur, b_vdot, active):  # noqa: ANN001, ANN202
+    """q̈, u_r, τ = M q̈ + C v + g, V̇ at the solution, and which rows bind (multiplier above `active`)."""
+    nv = M.shape[0]
+    qdd = x[:nv].copy()
+    u_r = x[nv:].copy()
+    return (qdd, u_r, M @ qdd + nle, a_qdd @ qdd + a_ur @ u_r + b_vdot, duals[0] > active,
+            duals.shape[0] > 1 and duals[1] > active)  # fmt: skip
 
 
 @kernel
@@ -85,4 +92,5 @@ def _qp_data(A_qdd, A_ur, r0, v, u_nom, w1, w2, w_q, K_q, a_cbf, b_cbf, a_qdd, a
         Gt[:nv, 1] = a_qdd / speed
         Gt[nv:, 1] = a_ur / speed
         h[1] = -b_vdot / speed
-    return P, c, Gt.T, h
+    finite = np.isfinite(P).all() and np.isfinite(c).all() and np.isfinite(Gt).all() and np.isfinite(h).all()
+    return P, c, Gt.T, h, finite

@@ -78,11 +78,16 @@ class QpSolver:
         h = np.concatenate([np.atleast_1d(con.h) for con in constraints]) if constraints else np.zeros(0)
         return self.solve_stacked(P, c, G, h)
 
-    def solve_stacked(self, P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray) -> QpSolution:
-        """The same with the rows already stacked: P (n, n) symmetric, c (n,), G (m, n), h (m,)."""
+    def solve_stacked(self, P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray,
+                      finite: bool | None = None) -> QpSolution:  # fmt: skip
+        """The same with the rows already stacked: P (n, n) symmetric, c (n,), G (m, n), h (m,). `finite` is
+        the caller's own finiteness check of exactly these arrays (a compiled kernel that built them can
+        do it for free); None: checked here."""
         start = time.perf_counter()
         n, m = c.shape[0], h.shape[0]
-        if not (P.shape == (n, n) and G.shape == (m, n) and _all_finite(P, c, G, h)):
+        if finite is None:
+            finite = _all_finite(P, c, G, h)
+        if not (finite and P.shape == (n, n) and G.shape == (m, n)):
             return QpSolution(None, "invalid_input", False, time.perf_counter() - start, None, start)
         solver, no_lower_bound = self._solvers.get((n, m)) or self._new_solver(n, m)
         # piqp reads column-major P and G: P is symmetric, so its transpose view is the same matrix.
