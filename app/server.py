@@ -113,10 +113,9 @@ class App:
 
 
 def _quiet_garbage_collector() -> None:
-    """Fewer, cheaper collections while serving: everything alive at start-up (modules, the model, the
-    scene) moves to the permanent generation, and young collections run every 50,000 allocations instead
-    of 700. A tick allocates a few dozen short-lived objects and no reference cycles, so little is lost;
-    the loop's long pauses shrink (measured with a browser on this 2-core machine: 976 → 991 Hz)."""
+    """Fewer, cheaper garbage collections while serving: what is alive at start-up (modules, the model, the
+    scene) moves to the permanent generation, and young collections run every 50,000 allocations instead of
+    700. A tick allocates a few dozen short-lived objects and no reference cycles, so little is lost."""
     gc.freeze()
     gc.set_threshold(50_000, 20, 100)
 
