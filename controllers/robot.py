@@ -50,10 +50,6 @@ class Terms(NamedTuple):
     Q: np.ndarray  # (6, nv) J M⁻¹ C − J̇
     singular: bool  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
 
-    def solve_M(self, rhs: np.ndarray) -> np.ndarray:
-        """M⁻¹ rhs."""
-        return self.Minv @ rhs
-
 
 class ModelError(ValueError):
     """The MJCF cannot be used as the controller's model."""

@@ -28,7 +28,7 @@ def _vdot_mismatch(robot: RobotModel, dt: float, duration: float = 0.3) -> tuple
         u_r = np.array([0.5, -0.3, 0.2, 1.0, -0.5, 0.8]) * np.cos(5.0 * k * dt)
         err = task_error(t, ref, params)
         V.append(err.V)
-        Vdot.append(err.vdot(t.solve_M(tau - t.C @ v - t.g), u_r))
+        Vdot.append(err.vdot(t.Minv @ (tau - t.C @ v - t.g), u_r))
         sim.set_torque(tau)
         sim.step()
         ref = ref.integrate(u_r, dt)
