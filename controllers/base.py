@@ -31,7 +31,7 @@ class Command(NamedTuple):
     tau: np.ndarray  # (nv,) joint torque
     u_r: np.ndarray  # (6,) input to the reference system, [m/s²; rad/s²]
     qdd: np.ndarray  # (nv,) joint acceleration τ produces under the model
-    fallback: bool  # the QP failed and τ is the fallback torque
+    fallback: bool  # τ is the fallback torque: the QP failed or the law gave a non-finite τ
     qp_status: str  # piqp's status ("solved", "max_iter_reached", ...), or "none" for closed-form laws
     V: float  # storage function
     Vdot: float  # its model-predicted derivative at this τ and u_r
