@@ -156,10 +156,10 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print) 
     session = Session(get_scenario("paper"))
     result: dict = {
         "machine": {"cpus": os.cpu_count(), "load_average_1m": os.getloadavg()[0], "python": platform.python_version(),
-                    "platform": platform.platform()},  # fmt: skip
+                    "platform": platform.platform()},
         "config": {"states": n_states, "repeat": repeat, "closed_loop_s": closed_loop_s},
         "states": {"count": len(states), "cbf_active": sum(s.cbf_active for s in states),
-                   "passivity_active": sum(s.passivity_active for s in states)},  # fmt: skip
+                   "passivity_active": sum(s.passivity_active for s in states)},
     }
     progress(f"bench: {len(states)} states × {repeat} passes, floor and the four controllers interleaved ...")
     times = time_steps(session, states, params, repeat)

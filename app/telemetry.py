@@ -46,7 +46,7 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(name="Storage V (J)", origin="/plots", contents="/plots/V"),
                 rrb.TimeSeriesView(name="V̇ (W)", origin="/plots", contents="/plots/Vdot"),
                 rrb.TimeSeriesView(name="Manipulability μ and ε", origin="/plots",
-                                   contents=["/plots/mu", "/plots/epsilon"]),  # fmt: skip
+                                   contents=["/plots/mu", "/plots/epsilon"]),
             ),
             rrb.Vertical(
                 rrb.Tabs(

@@ -189,7 +189,10 @@ def _symmetric(upper: np.ndarray) -> np.ndarray:
 
 @kernel
 def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Lower Cholesky factor of a symmetric matrix; False if it is not numerically positive definite."""
+    """Lower Cholesky factor of a symmetric matrix; False if it is not numerically positive definite.
+
+    Written out rather than numba's np.linalg.cholesky/solve: at 6×6 and 7×7 the LAPACK wrappers' copies
+    and checks made the whole `_task_space` kernel about twice as slow (measured 25 vs 13 µs)."""
     n = A.shape[0]
     L = np.zeros((n, n))
     for j in range(n):

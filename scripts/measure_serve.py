@@ -55,7 +55,7 @@ def measure(app, seconds: float) -> dict:
         "dropped_ticks": after.dropped_ticks - before.dropped_ticks,
         "recorded_ticks": int(steps.size),
         "step_us": {"median": round(float(np.median(steps)), 1), "p99": round(float(np.percentile(steps, 99)), 1),
-                    "max": round(float(steps.max()), 1)},  # fmt: skip
+                    "max": round(float(steps.max()), 1)},
         "clients": len(app.server.get_clients()),
         "control_thread_priority_raised": app.loop.priority_raised,
     }
