@@ -2,9 +2,9 @@
 
 States are taken along the `paper` scenario's trajectory under the proposed controller, so the ECBF and
 the V̇ row are active on part of them. Each controller is timed on every state (`repeat` passes after one
-warm-up pass; the floor and the four controllers interleaved state by state, so that the machine's speed
-drifting during the run affects all of them alike): model terms, QP build (task error, barrier row, QP data), QP solve (input check, piqp setup
-and solve) and the rest (torque, fallback check, diagnostics). The floor, in the same run: the pinocchio
+warm-up pass; in alternating blocks of consecutive states, so that the machine's speed drifting during
+the run affects all of them alike): model terms, QP build (task error, barrier row, QP data), QP solve
+(input check, piqp setup and solve) and the rest (torque, fallback check, diagnostics). The floor, in the same run: the pinocchio
 calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup + solve of the proposed QP
 at the same state. Closed-loop throughput: simulated seconds per wall second of a headless `run` of the
 proposed controller at 1 kHz, with and without a Rerun recording.
@@ -19,14 +19,13 @@ import platform
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, nominal_input
-from controllers.barrier import manipulability_row
-from controllers.passivity import task_error
 
 from . import experiment, telemetry
 from .scenarios import get_scenario
@@ -74,15 +73,22 @@ def _floor_problems(session: Session, states: list[BenchState], params: Params) 
     for s in states:
         terms = robot.terms(s.q, s.v)
         u_nom = nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref)
-        P, c, G, h, _ = proposed.problem(terms, task_error(terms, s.reference, params),
-                                         manipulability_row(terms, params), u_nom, params)  # fmt: skip
+        P, c, G, h = proposed.problem(terms, s.reference, u_nom, params)[:4]
         problems.append((P.T, c, np.asfortranarray(G), np.full(h.shape[0], -np.inf), h))
     return problems
 
 
+BLOCK = 50  # states per timed block
+
+
 def time_steps(session: Session, states: list[BenchState], params: Params, repeat: int) -> dict[str, dict]:
-    """Per-step times (s) of the floor and of every controller, interleaved state by state so that a
-    change in the machine's speed during the run affects all of them alike. One warm-up pass first.
+    """Per-step times (s) of the floor and of every controller. One warm-up pass first.
+
+    Each is timed the way it runs in a loop, over blocks of `BLOCK` consecutive states; the blocks of the
+    floor's two parts and of the four controllers alternate, in an order rotated from block to block, so
+    that a change in the machine's speed during the run affects all of them alike. (Alternating state by
+    state instead would make each one run with the others' code and data in the caches: ~10 µs slower a
+    step, a cost no real loop pays.)
 
     Returns {"floor": {"pinocchio": [...], "piqp": [...]}, NAME: {"total", "terms", "qp_build", "qp_solve",
     "rest": [...]}}."""
@@ -94,35 +100,56 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
     out: dict[str, dict] = {"floor": {"pinocchio": [], "piqp": []}}
     for name in controllers:
         out[name] = {"total": [], "terms": [], "qp_build": [], "qp_solve": [], "rest": []}
-    for rep in range(repeat + 1):
-        for state, u_nom, (P, c, G, h_l, h_u) in zip(states, u_noms, problems):
+
+    def floor_pinocchio(block: range, keep: bool) -> None:
+        for i in block:
             start = time.perf_counter()
-            robot.pinocchio_pass(state.q, state.v)
-            pin_done = time.perf_counter()
+            robot.pinocchio_pass(states[i].q, states[i].v)
+            done = time.perf_counter()
+            if keep:
+                out["floor"]["pinocchio"].append(done - start)
+
+    def floor_piqp(block: range, keep: bool) -> None:
+        for i in block:
+            P, c, G, h_l, h_u = problems[i]
             solver = piqp_solvers.get(h_u.shape[0])
             if solver is None:
                 solver = piqp_solvers[h_u.shape[0]] = controllers["proposed"].solver.configured_piqp()
+            start = time.perf_counter()
             solver.setup(P, c, G=G, h_l=h_l, h_u=h_u)
             solver.solve()
             done = time.perf_counter()
-            if rep:
-                out["floor"]["pinocchio"].append(pin_done - start)
-                out["floor"]["piqp"].append(done - pin_done)
-            for name, controller in controllers.items():
+            if keep:
+                out["floor"]["piqp"].append(done - start)
+
+    def controller(name: str) -> Callable[[range, bool], None]:
+        ctrl, phases = controllers[name], out[name]
+
+        def run(block: range, keep: bool) -> None:
+            for i in block:
+                state = states[i]
                 start = time.perf_counter()
                 terms = robot.terms(state.q, state.v)
                 terms_done = time.perf_counter()
-                command = controller.step(terms, state.reference, u_nom, params)
+                command = ctrl.step(terms, state.reference, u_noms[i], params)
                 done = time.perf_counter()
-                if rep == 0:
-                    continue
-                phases = out[name]
-                total, t_terms = done - start, terms_done - start
-                phases["total"].append(total)
-                phases["terms"].append(t_terms)
-                phases["qp_build"].append(command.build_time_s)
-                phases["qp_solve"].append(command.solve_time_s)
-                phases["rest"].append(total - t_terms - command.build_time_s - command.solve_time_s)
+                if keep:
+                    total, t_terms = done - start, terms_done - start
+                    phases["total"].append(total)
+                    phases["terms"].append(t_terms)
+                    phases["qp_build"].append(command.build_time_s)
+                    phases["qp_solve"].append(command.solve_time_s)
+                    phases["rest"].append(total - t_terms - command.build_time_s - command.solve_time_s)
+
+        return run
+
+    runners = [floor_pinocchio, floor_piqp] + [controller(name) for name in controllers]
+    blocks = [range(k, min(k + BLOCK, len(states))) for k in range(0, len(states), BLOCK)]
+    for rep in range(repeat + 1):
+        for b, block in enumerate(blocks):
+            turn = rep * len(blocks) + b
+            for r in range(len(runners)):
+                runners[(r + turn) % len(runners)](block, rep > 0)
     return out
 
 
@@ -161,7 +188,7 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print) 
         "states": {"count": len(states), "cbf_active": sum(s.cbf_active for s in states),
                    "passivity_active": sum(s.passivity_active for s in states)},
     }
-    progress(f"bench: {len(states)} states × {repeat} passes, floor and the four controllers interleaved ...")
+    progress(f"bench: {len(states)} states × {repeat} passes, floor and the four controllers in alternating blocks ...")
     times = time_steps(session, states, params, repeat)
     floor_us = {k: percentiles(v) for k, v in times["floor"].items()}
     floor_median = floor_us["pinocchio"]["median"] + floor_us["piqp"]["median"]

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .jit import kernel
 from .params import Params
 from .robot import Terms
 
@@ -25,6 +26,13 @@ class BarrierRow(NamedTuple):
 
 def manipulability_row(terms: Terms, params: Params) -> BarrierRow:
     """The ECBF row at this tick."""
-    h = terms.mu - params.epsilon
-    b = -terms.Jdot_mu_v - params.alpha1 * h - params.alpha2 * terms.mu_dot
+    h, b = ecbf_kernel(terms.packed, terms.layout.dtype, params.epsilon, params.alpha1, params.alpha2)
     return BarrierRow(a=terms.J_mu, b=b, h=h)
+
+
+@kernel
+def ecbf_kernel(packed, layout, epsilon, alpha1, alpha2):  # noqa: ANN001, ANN202
+    """h and b of the row from the `Terms` record; compiled code (the proposed QP) calls it directly."""
+    t = packed.view(layout)[0]
+    h = t.mu - epsilon
+    return h, -t.Jdot_mu_v - alpha1 * h - alpha2 * t.mu_dot

@@ -3,8 +3,8 @@
 A controller decides the joint torque τ and the input u_r fed to the reference system. Everything the
 loop, the UI and telemetry need is in the immutable `Command` it returns; they never look inside a
 controller. Subclasses implement `_control`, which returns the torque, the joint acceleration it produces
-under the model, u_r and, for QP controllers, the solver outcome; `step` adds the diagnostics and turns a
-failed QP into the documented fallback torque.
+under the model, u_r, V and V̇ and, for QP controllers, the solver outcome; `step` adds the diagnostics and
+turns a failed QP or a non-finite torque into the documented fallback.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
-from .barrier import BarrierRow, manipulability_row
 from .params import Params
 from .passivity import TaskError, task_error
 from .qp import QpSolution
@@ -50,9 +49,10 @@ class Decision(NamedTuple):
     qdd: np.ndarray
     u_r: np.ndarray
     qp: QpSolution | None
+    V: float
+    Vdot: float  # V̇ at this q̈ and u_r
     cbf_active: bool = False
     passivity_active: bool = False
-    Vdot: float | None = None  # V̇ at this τ and u_r, if the controller computed it already
 
 
 class Controller(ABC):
@@ -63,13 +63,12 @@ class Controller(ABC):
     def step(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Command:
         """Decide τ and u_r at this tick. Never raises on a solver failure: it falls back (see `fallback`)."""
         start = time.perf_counter()
-        err = task_error(terms, reference, params)
-        barrier = manipulability_row(terms, params)
-        decision = self._control(terms, err, barrier, u_nom, params)
+        decision = self._control(terms, reference, u_nom, params)
         qp = decision.qp
         use_fallback = (qp is not None and not qp.solved) or not math.isfinite(decision.tau.dot(decision.tau))
         if use_fallback:
             decision = fallback(terms, reference, params, qp)
+        mu = terms.mu
         return Command(
             controller=self.name,
             tau=decision.tau,
@@ -77,10 +76,10 @@ class Controller(ABC):
             qdd=decision.qdd,
             fallback=use_fallback,
             qp_status=qp.status if qp is not None else "none",
-            V=err.V,
-            Vdot=float(err.vdot(decision.qdd, decision.u_r) if decision.Vdot is None else decision.Vdot),
-            mu=terms.mu,
-            h=barrier.h,
+            V=decision.V,
+            Vdot=decision.Vdot,
+            mu=mu,
+            h=mu - params.epsilon,  # the barrier value of barrier.py
             cbf_active=decision.cbf_active,
             passivity_active=decision.passivity_active,
             build_time_s=qp.started_at - start if qp is not None else 0.0,
@@ -88,9 +87,14 @@ class Controller(ABC):
         )
 
     @abstractmethod
-    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                 params: Params) -> Decision:  # fmt: skip
-        """τ, the q̈ it produces, u_r, and the QP outcome if any."""
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+        """τ, the q̈ it produces, u_r, V and V̇, and the QP outcome if any."""
+
+
+def decided(err: TaskError, tau: np.ndarray, qdd: np.ndarray, u_r: np.ndarray, qp: QpSolution | None = None,
+            cbf_active: bool = False) -> Decision:  # fmt: skip
+    """A Decision whose V and V̇ come from the tick's task error."""
+    return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=qp, V=err.V, Vdot=float(err.vdot(qdd, u_r)), cbf_active=cbf_active)
 
 
 def fallback(terms: Terms, reference: ReferenceState, params: Params, qp: QpSolution | None) -> Decision:
@@ -103,13 +107,14 @@ def fallback(terms: Terms, reference: ReferenceState, params: Params, qp: QpSolu
     a step; the Command reports `fallback=True` and a run counts it.
     """
     qdd = -params.d_fallback * terms.v
-    return Decision(tau=inverse_dynamics(terms, qdd), qdd=qdd, u_r=-params.kd_ref * reference.xi, qp=qp)
+    return decided(task_error(terms, reference, params), inverse_dynamics(terms, qdd), qdd,
+                   -params.kd_ref * reference.xi, qp)  # fmt: skip
 
 
 def unsolved(terms: Terms, qp: QpSolution) -> Decision:
     """What a QP controller returns when its solve failed; `Controller.step` replaces it by `fallback`."""
     nan = np.full_like(terms.v, np.nan)
-    return Decision(tau=nan, qdd=nan, u_r=np.full(6, np.nan), qp=qp)
+    return Decision(tau=nan, qdd=nan, u_r=np.full(6, np.nan), qp=qp, V=math.nan, Vdot=math.nan)
 
 
 def inverse_dynamics(terms: Terms, qdd: np.ndarray) -> np.ndarray:

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .barrier import BarrierRow
-from .base import Controller, Decision, forward_dynamics
+from .base import Controller, Decision, decided, forward_dynamics
 from .params import Params
-from .passivity import TaskError, kd_vector
+from .passivity import kd_vector, task_error
+from .reference import ReferenceState
 from .robot import Terms
 
 
@@ -28,12 +28,12 @@ class DampedLeastSquares(Controller):
     def __init__(self, posture: np.ndarray) -> None:
         self.posture = np.array(posture, dtype=float)
 
-    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                 params: Params) -> Decision:  # fmt: skip
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+        err = task_error(terms, reference, params)
         J, L = terms.J, terms.Lambda
         J_pinv = J.T @ np.linalg.inv(J @ J.T + params.delta * np.eye(6))
         f_des = (L @ u_nom + L @ (terms.Q @ (terms.v - J_pinv @ err.xdot)) + J_pinv.T @ terms.g - err.e
                  - kd_vector(params) * err.xdot)  # fmt: skip
         tau0 = -params.d_null * terms.v - params.k_posture * (terms.q - self.posture)
         tau = J.T @ f_des + tau0 - J.T @ (J_pinv.T @ tau0)
-        return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=u_nom, qp=None)
+        return decided(err, tau, forward_dynamics(terms, tau), u_nom)

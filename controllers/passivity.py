@@ -8,7 +8,7 @@ and the task-force residual r = J̄ᵀτ − f_des with τ = M q̈ + C v + g eli
 
     r(q̈, u_r) = Λ (J q̈ + J̇ v − u_r) + Λ Q J̄ x̃̇ + e + K_D x̃̇,   so r = 0 ⇒ V̇ = −x̃̇ᵀ K_D x̃̇.
 
-All of it is computed in one compiled kernel per tick (`_task_error`).
+All of it is computed in one compiled kernel per tick (`task_error_kernel`).
 """
 
 from __future__ import annotations
@@ -59,19 +59,21 @@ def kd_vector(params: Params) -> np.ndarray:
 
 def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
     """x̃̇, e, V and the affine V̇ and r at this tick."""
-    xdot, e, V, a_qdd, a_ur, b, A_qdd, r0 = _task_error(
-        terms.xi, terms.p, terms.R, ref.xi, ref.p, ref.R, terms.Lambda, terms.J, terms.Jdot_v, terms.Q, terms.Jbar,
-        params.kp_lin, params.k_R, params.kd_lin, params.kd_ang,
-    )  # fmt: skip
+    xdot, e, V, a_qdd, a_ur, b, A_qdd, r0 = task_error_kernel(
+        terms.packed, terms.layout.dtype, ref.R, ref.p, ref.xi, params.kp_lin, params.k_R, params.kd_lin, params.kd_ang
+    )
     return TaskError(xdot=xdot, e=e, V=V, vdot=VdotRow(a_qdd, a_ur, b),
                      residual=Residual(A_qdd, -terms.Lambda, r0))  # fmt: skip
 
 
 @kernel
-def _task_error(xi, p, R, ref_xi, ref_p, ref_R, Lambda, J, Jdot_v, Q, Jbar, kp, k_R, kd_lin, kd_ang):  # noqa: ANN001, ANN202
-    xdot = xi - ref_xi
-    p_err = p - ref_p
-    R_err = R @ ref_R.T
+def task_error_kernel(packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang):  # noqa: ANN001, ANN202
+    """The fields of TaskError from the `Terms` record; compiled code (the proposed QP) calls it directly."""
+    t = packed.view(layout)[0]
+    Lambda = t.Lambda
+    xdot = t.xi - ref_xi
+    p_err = t.p - ref_p
+    R_err = t.R @ ref_R.T
     e = np.empty(6)
     e[:3] = kp * p_err
     e[3] = k_R * (R_err[2, 1] - R_err[1, 2])  # k_R vee(R̃ − R̃ᵀ)
@@ -79,10 +81,9 @@ def _task_error(xi, p, R, ref_xi, ref_p, ref_R, Lambda, J, Jdot_v, Q, Jbar, kp, 
     e[5] = k_R * (R_err[1, 0] - R_err[0, 1])
     Lambda_xdot = Lambda @ xdot
     V = 0.5 * (xdot @ Lambda_xdot) + 0.5 * kp * (p_err @ p_err) + k_R * (3.0 - np.trace(R_err))
-    drift = Lambda @ (Jdot_v + Q @ (Jbar @ xdot))  # Λ (J̇ v + Q J̄ x̃̇)
+    drift = Lambda @ (t.Jdot_v + t.Q @ (t.Jbar @ xdot))  # Λ (J̇ v + Q J̄ x̃̇)
     kd_xdot = xdot.copy()
     kd_xdot[:3] *= kd_lin
     kd_xdot[3:] *= kd_ang
-    A_qdd = Lambda @ J
-    return (xdot, e, V, Lambda_xdot @ J, -Lambda_xdot, xdot @ (drift + e), A_qdd,
+    return (xdot, e, V, Lambda_xdot @ t.J, -Lambda_xdot, xdot @ (drift + e), Lambda @ t.J,
             drift + e + kd_xdot)  # fmt: skip

@@ -11,59 +11,76 @@ a tiny ‖x̃̇‖, where it reads 0 ≤ 0 and would only feed round-off to the 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from .barrier import BarrierRow
+from .barrier import ecbf_kernel
 from .base import Controller, Decision, unsolved
 from .jit import kernel
 from .params import Params
-from .passivity import TaskError
+from .passivity import task_error_kernel
 from .qp import QpSolver
+from .reference import ReferenceState
 from .robot import Terms
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose multiplier exceeds this binds at the solution
 
 
 class Proposed(Controller):
+    """The whole step is two compiled calls around one piqp solve: `_problem` (task error, ECBF row, QP
+    data) before, `_unpack` after; both read the tick's `Terms` record whole."""
+
     name = "proposed"
 
     def __init__(self, solver: QpSolver | None = None) -> None:
         self.solver = solver or QpSolver()
 
-    def problem(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:  # fmt: skip
+    def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray,
+                params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, float, np.ndarray]:  # fmt: skip
         """The QP as data over x = (q̈, u_r): P (13, 13), c (13,), G (m, 13), h (m,) with G x ≤ h; row 0 is the
-        ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0; and whether all of it is finite."""
-        speed = math.sqrt(err.xdot @ err.xdot)
-        res, vdot = err.residual, err.vdot
-        return _qp_data(
-            res.A_qdd, res.A_ur, res.r0, terms.v, u_nom, params.w1, params.w2, params.w_q, params.K_q,
-            barrier.a, barrier.b, vdot.a_qdd, vdot.a_ur, vdot.b, speed if speed > params.vdot_row_min_speed else 0.0,
-        )  # fmt: skip
+        ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0; whether all of it is finite; V; and
+        V̇ as an affine function of x, (14,): its coefficients, then its constant."""
+        p = params
+        return _problem(terms.packed, terms.layout.dtype, reference.R, reference.p, reference.xi, u_nom, p.kp_lin, p.k_R, p.kd_lin,
+                        p.kd_ang, p.w1, p.w2, p.w_q, p.K_q, p.epsilon, p.alpha1, p.alpha2, p.vdot_row_min_speed)  # fmt: skip
 
-    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                 params: Params) -> Decision:  # fmt: skip
-        P, c, G, h, finite = self.problem(terms, err, barrier, u_nom, params)
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+        P, c, G, h, finite, V, vdot = self.problem(terms, reference, u_nom, params)
         qp = self.solver.solve_stacked(P, c, G, h, finite=finite)
         if not qp.solved:
             return unsolved(terms, qp)
-        vdot = err.vdot
-        qdd, u_r, tau, Vdot, cbf_active, passivity_active = _unpack(
-            qp.x, qp.duals, terms.M, terms.nle, vdot.a_qdd, vdot.a_ur, vdot.b, ACTIVE_MULTIPLIER
-        )
-        return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=qp, cbf_active=cbf_active,
-                        passivity_active=passivity_active, Vdot=Vdot)  # fmt: skip
+        qdd, u_r, tau, Vdot, cbf_active, passivity_active = _unpack(qp.x, qp.duals, terms.packed, terms.layout.dtype, vdot,
+                                                                    ACTIVE_MULTIPLIER)  # fmt: skip
+        return Decision(tau, qdd, u_r, qp, V, Vdot, cbf_active, passivity_active)
 
 
 @kernel
-def _unpack(x, duals, M, nle, a_qdd, a_ur, b_vdot, active):  # noqa: ANN001, ANN202
+def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, kp, k_R, kd_lin, kd_ang, w1, w2, w_q, K_q, epsilon, alpha1, alpha2,
+             min_speed):  # noqa: ANN001, ANN202  # fmt: skip
+    """`Proposed.problem` from the `Terms` record, the reference and the parameters."""
+    t = packed.view(layout)[0]
+    xdot, _, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
+        packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang
+    )
+    b_cbf = ecbf_kernel(packed, layout, epsilon, alpha1, alpha2)[1]
+    speed = np.sqrt(xdot @ xdot)
+    P, c, G, h, finite = _qp_data(A_qdd, -t.Lambda, r0, t.v, u_nom, w1, w2, w_q, K_q, t.J_mu, b_cbf, a_qdd, a_ur,
+                                  b_vdot, speed if speed > min_speed else 0.0)  # fmt: skip
+    nv = a_qdd.shape[0]
+    vdot = np.empty(nv + 7)
+    vdot[:nv] = a_qdd
+    vdot[nv : nv + 6] = a_ur
+    vdot[nv + 6] = b_vdot
+    return P, c, G, h, finite, V, vdot
+
+
+@kernel
+def _unpack(x, duals, packed, layout, vdot, active):  # noqa: ANN001, ANN202
     """q̈, u_r, τ = M q̈ + C v + g, V̇ at the solution, and which rows bind (multiplier above `active`)."""
-    nv = M.shape[0]
+    t = packed.view(layout)[0]
+    nv = t.v.shape[0]
     qdd = x[:nv].copy()
     u_r = x[nv:].copy()
-    return (qdd, u_r, M @ qdd + nle, a_qdd @ qdd + a_ur @ u_r + b_vdot, duals[0] > active,
+    return (qdd, u_r, t.M @ qdd + t.nle, vdot[:-1] @ x + vdot[-1], duals[0] > active,
             duals.shape[0] > 1 and duals[1] > active)  # fmt: skip
 
 

@@ -91,25 +91,18 @@ class QpSolver:
             return QpSolution(None, "invalid_input", False, time.perf_counter() - start, None, start)
         solver, no_lower_bound = self._solvers.get((n, m)) or self._new_solver(n, m)
         # piqp reads column-major P and G: P is symmetric, so its transpose view is the same matrix.
+        # Positional arguments (P, c, A, b, G, h_l, h_u): pybind11 parses keywords ~1 µs slower.
         if m:
-            solver.setup(P.T, c, G=G if G.flags.f_contiguous else np.asfortranarray(G), h_l=no_lower_bound, h_u=h)
+            solver.setup(P.T, c, None, None, G if G.flags.f_contiguous else np.asfortranarray(G), no_lower_bound, h)
         else:
             solver.setup(P.T, c)
         status = solver.solve()
-        result = solver.result
-        solved = status == piqp.PIQP_SOLVED
-        return QpSolution(
-            result.x.copy() if solved else None,  # result.x is a view into the solver's memory
-            _STATUS_NAMES.get(status) or status.name.removeprefix("PIQP_").lower(),
-            solved,
-            time.perf_counter() - start,
-            result.z_u.copy() if solved and m else None,
-            start,
-        )
-
-
-_STATUS_NAMES = {s: s.name.removeprefix("PIQP_").lower() for s in (piqp.PIQP_SOLVED, piqp.PIQP_MAX_ITER_REACHED,
-                 piqp.PIQP_PRIMAL_INFEASIBLE, piqp.PIQP_DUAL_INFEASIBLE, piqp.PIQP_NUMERICS)}  # fmt: skip
+        if status != piqp.PIQP_SOLVED:
+            name = status.name.removeprefix("PIQP_").lower()  # "max_iter_reached", "numerics", ...
+            return QpSolution(None, name, False, time.perf_counter() - start, None, start)
+        result = solver.result  # x and z_u are views into the solver's memory, overwritten by the next solve
+        x, duals = result.x.copy(), result.z_u.copy() if m else None
+        return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
 
 
 @kernel

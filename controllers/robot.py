@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import NamedTuple
-
 import numpy as np
 import pinocchio as pin
 
@@ -23,32 +21,95 @@ from .jit import kernel
 _LWA = pin.LOCAL_WORLD_ALIGNED
 
 
-class Terms(NamedTuple):
-    """Model quantities at one state (q, v). Shapes: nv = 7 joints, 6 task coordinates."""
+class TermsLayout:
+    """Where each field of `Terms` lives in its flat float64 buffer, for an arm with nv joints.
 
-    q: np.ndarray  # (nv,) joint positions, rad
-    v: np.ndarray  # (nv,) joint velocities, rad/s
-    M: np.ndarray  # (nv, nv) joint-space inertia
-    C: np.ndarray  # (nv, nv) Christoffel-consistent Coriolis matrix (Ṁ − 2C skew)
-    g: np.ndarray  # (nv,) gravity torque
-    nle: np.ndarray  # (nv,) C v + g
-    J: np.ndarray  # (6, nv) tool Jacobian, world-aligned, [linear; angular]
-    Jdot: np.ndarray  # (6, nv) time derivative of J along v
-    Jdot_v: np.ndarray  # (6,) J̇ v
-    R: np.ndarray  # (3, 3) tool orientation in the world
-    p: np.ndarray  # (3,) tool position in the world, m
-    xi: np.ndarray  # (6,) tool twist J v
-    mu: float  # manipulability sqrt(det(J Jᵀ))
-    J_mu: np.ndarray  # (nv,) ∂μ/∂q
-    Jdot_mu: np.ndarray  # (nv,) d/dt ∂μ/∂q along v
-    mu_dot: float  # μ̇ = J_μ v
-    Jdot_mu_v: float  # J̇_μ v
-    Minv: np.ndarray  # (nv, nv) M⁻¹
-    Lambda: np.ndarray  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹; its pseudo-inverse when `singular`
-    Lambda_inv: np.ndarray  # (6, 6) J M⁻¹ Jᵀ
-    Jbar: np.ndarray  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
-    Q: np.ndarray  # (6, nv) J M⁻¹ C − J̇
-    singular: bool  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
+    `dtype` is the same layout as a record type: compiled kernels view the buffer as one record
+    (`packed.view(dtype)[0]`) and read its fields by name. A flat buffer rather than a numpy record array,
+    because numpy allocates record arrays field by field (~2 µs at 23 fields, against 0.2 µs).
+    """
+
+    def __init__(self, nv: int) -> None:
+        n = nv
+        self.dtype = np.dtype([
+            ("q", float, n), ("v", float, n), ("M", float, (n, n)), ("C", float, (n, n)), ("g", float, n),
+            ("nle", float, n), ("J", float, (6, n)), ("Jdot", float, (6, n)), ("Jdot_v", float, 6),
+            ("R", float, (3, 3)), ("p", float, 3), ("xi", float, 6), ("J_mu", float, n), ("Jdot_mu", float, n),
+            ("Minv", float, (n, n)), ("Lambda", float, (6, 6)), ("Lambda_inv", float, (6, 6)), ("Jbar", float, (n, 6)),
+            ("Q", float, (6, n)), ("mu", float), ("mu_dot", float), ("Jdot_mu_v", float), ("singular", float),
+        ])  # fmt: skip
+        self.size = self.dtype.itemsize // 8
+        self.slices = {name: (offset // 8, offset // 8 + max(1, math.prod(sub.shape)), sub.shape)
+                       for name, (sub, offset) in self.dtype.fields.items()}  # fmt: skip
+
+
+class _Field:
+    """A `Terms` attribute: a view of its slice of the buffer, made on first access and then cached."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, terms: Terms, owner: type | None = None) -> np.ndarray:
+        start, stop, shape = terms.layout.slices[self.name]
+        value = terms.__dict__[self.name] = terms.packed[start:stop].reshape(shape)
+        return value
+
+
+class _Scalar(_Field):
+    """A scalar `Terms` attribute, as a Python float."""
+
+    def __get__(self, terms: Terms, owner: type | None = None) -> float:
+        value = terms.__dict__[self.name] = terms.packed[terms.layout.slices[self.name][0]].item()
+        return value
+
+
+class _Flag(_Field):
+    """A boolean `Terms` attribute (stored as 0.0 or 1.0)."""
+
+    def __get__(self, terms: Terms, owner: type | None = None) -> bool:
+        value = terms.__dict__[self.name] = bool(terms.packed[terms.layout.slices[self.name][0]])
+        return value
+
+
+class Terms:
+    """Model quantities at one state (q, v). Shapes: nv = 7 joints, 6 task coordinates.
+
+    All of it lives in one flat buffer, `packed` (laid out by `layout`); the attributes are views of it.
+    Compiled kernels take `packed` whole, one argument instead of twenty, and the attributes cannot
+    disagree with what the kernels read. Treat it as immutable; to change a field, change a copy
+    (`Terms(t.packed.copy(), t.layout)`) before reading it.
+    """
+
+    q = _Field()  # (nv,) joint positions, rad
+    v = _Field()  # (nv,) joint velocities, rad/s
+    M = _Field()  # (nv, nv) joint-space inertia
+    C = _Field()  # (nv, nv) Christoffel-consistent Coriolis matrix (Ṁ − 2C skew)
+    g = _Field()  # (nv,) gravity torque
+    nle = _Field()  # (nv,) C v + g
+    J = _Field()  # (6, nv) tool Jacobian, world-aligned, [linear; angular]
+    Jdot = _Field()  # (6, nv) time derivative of J along v
+    Jdot_v = _Field()  # (6,) J̇ v
+    R = _Field()  # (3, 3) tool orientation in the world
+    p = _Field()  # (3,) tool position in the world, m
+    xi = _Field()  # (6,) tool twist J v
+    mu = _Scalar()  # manipulability sqrt(det(J Jᵀ))
+    J_mu = _Field()  # (nv,) ∂μ/∂q
+    Jdot_mu = _Field()  # (nv,) d/dt ∂μ/∂q along v
+    mu_dot = _Scalar()  # μ̇ = J_μ v
+    Jdot_mu_v = _Scalar()  # J̇_μ v
+    Minv = _Field()  # (nv, nv) M⁻¹
+    Lambda = _Field()  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹; its pseudo-inverse when `singular`
+    Lambda_inv = _Field()  # (6, 6) J M⁻¹ Jᵀ
+    Jbar = _Field()  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
+    Q = _Field()  # (6, nv) J M⁻¹ C − J̇
+    singular = _Flag()  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
+
+    def __init__(self, packed: np.ndarray, layout: TermsLayout) -> None:
+        self.packed = packed
+        self.layout = layout
+
+    def __repr__(self) -> str:
+        return f"Terms(mu={self.mu:.4g}, p={np.round(self.p, 4).tolist()}, speed={np.linalg.norm(self.v):.4g})"
 
 
 class ModelError(ValueError):
@@ -75,6 +136,10 @@ class RobotModel:
         self._data_fd = model.createData()  # the tick's pass at q + h v
         self._data_query = model.createData()  # tool_pose and manipulability, kept apart from the tick
         self._hessian_order = self._detect_hessian_order()
+        self.layout = TermsLayout(self.nv)
+        d, tool = self._data, self._data.oMf[self._fid]
+        # Views of the Data members the kernel reads: pinocchio updates them in place, so no getter per tick.
+        self._data_views = (d.M, d.C, d.g, tool.rotation, tool.translation)
 
     @classmethod
     def from_mjcf(cls, path: str | Path, tool_frame: str = "tool") -> RobotModel:
@@ -91,37 +156,36 @@ class RobotModel:
 
     def terms(self, q: np.ndarray, v: np.ndarray) -> Terms:
         """All model quantities at (q, v), computed once."""
-        q = np.array(q, dtype=float)
-        v = np.array(v, dtype=float)
-        if not math.isfinite(q.dot(q) + v.dot(v)):  # one cheap test for NaN and ±inf in either
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)  # NaN in, NaN out: the kernel checks q and v
+        layout = self.layout
+        packed = np.empty(layout.size)
+        if not _task_space(packed, layout.dtype, q, v, *self._data_views, J, Jdot, H, J1, H1, h,
+                           self._hessian_order == "F"):  # fmt: skip
             raise NonFiniteState(f"non-finite state q={q}, v={v}")
-        d = self._data
-        J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)
-        (M, Minv, C, g, nle, Lambda, Lambda_inv, Jbar, Q, singular, R, p, xi, Jdot_v, mu, J_mu, Jdot_mu, mu_dot,
-         Jdot_mu_v) = _task_space(d.M, d.C, d.g, d.nle, d.oMf[self._fid].homogeneous, J, Jdot, H, J1, H1, h, v,
-                                  self._hessian_order == "F")  # fmt: skip
-        return Terms(
-            q=q, v=v, M=M, C=C, g=g, nle=nle, J=J, Jdot=Jdot, Jdot_v=Jdot_v, R=R, p=p, xi=xi, mu=mu, J_mu=J_mu,
-            Jdot_mu=Jdot_mu, mu_dot=mu_dot, Jdot_mu_v=Jdot_mu_v, Minv=Minv, Lambda=Lambda, Lambda_inv=Lambda_inv,
-            Jbar=Jbar, Q=Q, singular=singular,
-        )  # fmt: skip
+        return Terms(packed, layout)
 
     def pinocchio_pass(self, q: np.ndarray, v: np.ndarray) -> tuple:
         """Every pinocchio call one tick needs (the benchmark's floor times exactly this).
 
-        Fills the main Data (M, C, g, nle, placements) and returns the tool's J, J̇ and kinematic
-        Hessian H at q, and J1, H1 at q + h v: J̇_μ is the forward difference of ∂μ/∂q along v over 1e-7 rad
-        in joint space (stateless, no lag; against a central difference its relative error is ~1e-7 around
-        μ ≈ ε and up to ~1e-4 as μ → 0, where it does not matter). h = 0 at rest.
+        Fills the main Data (M's upper triangle, C, g, placements) and returns the tool's J, J̇ and
+        kinematic Hessian H at q, and J1, H1 at q + h v: J̇_μ is the forward difference of ∂μ/∂q along v over
+        1e-7 rad in joint space (stateless, no lag; against a central difference its relative error is ~1e-7
+        around μ ≈ ε and up to ~1e-4 as μ → 0, where it does not matter). h = 0 at rest. crba and the
+        gravity pass come first: computeCoriolisMatrix then leaves the joint placements, Jacobians and
+        their time variation dJ that the rest reads (cheaper by ~1.5 µs than computeAllTerms, whose
+        extras — centre of mass, energies — nothing uses).
         """
         m, d, d1, fid = self.model, self._data, self._data_fd, self._fid
-        pin.computeAllTerms(m, d, q, v)  # M, nle, g, joint Jacobians and placements
-        pin.computeCoriolisMatrix(m, d, q, v)  # C, and the Jacobians' time variation dJ
+        pin.crba(m, d, q)
+        pin.computeGeneralizedGravity(m, d, q)
+        pin.computeCoriolisMatrix(m, d, q, v)
         pin.computeJointKinematicHessians(m, d)
         pin.updateFramePlacement(m, d, fid)
         speed = math.sqrt(v.dot(v))
         h = 1e-7 / speed if speed > 0.0 else 0.0
-        pin.computeJointJacobians(m, d1, q + v * h)
+        pin.computeJointJacobians(m, d1, q + v * h if h > 0.0 else q)
         pin.computeJointKinematicHessians(m, d1)
         return (
             pin.getFrameJacobian(m, d, fid, _LWA),
@@ -150,7 +214,9 @@ class RobotModel:
         """pinocchio 4.1 returns the kinematic Hessian's column-major buffer read in C order; find out
         which layout this build uses by one finite-difference column."""
         rng = np.random.default_rng(0)
-        q = pin.randomConfiguration(self.model, -np.ones(self.nv), np.ones(self.nv)) + 0.1 * rng.standard_normal(self.nv)
+        q = pin.randomConfiguration(self.model, -np.ones(self.nv), np.ones(self.nv)) + 0.1 * rng.standard_normal(
+            self.nv
+        )
         d = self._data_fd
         pin.computeJointJacobians(self.model, d, q)
         pin.computeJointKinematicHessians(self.model, d)
@@ -258,36 +324,57 @@ def _mu_and_gradient(J: np.ndarray, H: np.ndarray, hessian_fortran: bool) -> tup
         mu *= L[a, a]  # det(JJᵀ) = Π L_aa²
     W = _cho_solve(L, J)
     flat = H.ravel()  # H is C-contiguous as pinocchio returns it
+    # Fortran reading: H[a, i, k] at a + rows (i + n k); C reading: (a n + i) n + k
+    stride_a, stride_i, stride_k = (1, rows, rows * n) if hessian_fortran else (n * n, n, 1)
     for k in range(n):
         s = 0.0
         for i in range(n):
             for a in range(rows):
-                # Fortran reading: H[a, i, k] at a + rows (i + n k); C reading: (a n + i) n + k
-                s += flat[a + rows * (i + n * k) if hessian_fortran else (a * n + i) * n + k] * W[a, i]
+                s += flat[a * stride_a + i * stride_i + k * stride_k] * W[a, i]
         grad[k] = mu * s
     return mu, grad
 
 
 @kernel
-def _task_space(M_upper, C, g, nle, pose, J, Jdot, H, J1, H1, h, v, hessian_fortran):  # noqa: ANN001, ANN202
-    """Everything `Terms` holds besides (q, v, J, J̇), in its field order from M on: M, M⁻¹ (Cholesky),
-    C, g, nle (copies), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, singular, the tool's R and p (4×4
-    pose), ξ = J v, J̇ v, μ, ∂μ/∂q, d/dt ∂μ/∂q as the forward difference to (J1, H1) a step h along v
-    (h = 0: at rest, the rate is 0), μ̇ and J̇_μ v."""
+def _task_space(out, layout, q, v, M_upper, C, g, R, p, J, Jdot, H, J1, H1, h, hessian_fortran):  # noqa: ANN001, ANN201
+    """Fill the `Terms` buffer `out` (viewed as one record of the `layout` dtype): q, v and pinocchio's M
+    (upper triangle), C, g, the tool's R and p, J, J̇ as given; nle = C v + g, M⁻¹ (Cholesky), Λ, Λ⁻¹ = J M⁻¹ Jᵀ,
+    J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, singular, ξ = J v, J̇ v, μ, ∂μ/∂q, and d/dt ∂μ/∂q as the forward
+    difference to (J1, H1) a step h along v (h = 0: at rest, the rate is 0), μ̇ and J̇_μ v. False, and
+    nothing filled, if q or v is not finite."""
+    if not (np.isfinite(q).all() and np.isfinite(v).all()):
+        return False
+    t = out.view(layout)[0]
+    t.q[:] = q
+    t.v[:] = v
     M = _symmetric(M_upper)
+    t.M[:, :] = M
+    t.C[:, :] = C  # a C-ordered copy of pinocchio's (column-major, reused) buffer
+    t.g[:] = g
+    t.nle[:] = t.C @ v + g
+    t.J[:, :] = J
+    t.Jdot[:, :] = Jdot
+    t.Jdot_v[:] = Jdot @ v
+    t.R[:, :] = R
+    t.p[:] = p
+    t.xi[:] = J @ v
     Minv = _spd_inverse(M)[0]
+    t.Minv[:, :] = Minv
     Minv_JT = Minv @ J.T
     Lambda_inv = J @ Minv_JT
     Lambda_inv = 0.5 * (Lambda_inv + Lambda_inv.T)
+    t.Lambda_inv[:, :] = Lambda_inv
     Lambda, singular = _spd_inverse(Lambda_inv)
-    Cc = np.empty(C.shape)  # a C-ordered copy of pinocchio's (column-major, reused) buffer
-    Cc[:, :] = C
-    Q = J @ (Minv @ Cc) - Jdot
+    t.singular = 1.0 if singular else 0.0
+    t.Lambda[:, :] = Lambda
+    t.Jbar[:, :] = Minv_JT @ Lambda
+    t.Q[:, :] = J @ (Minv @ t.C) - Jdot
     mu, J_mu = _mu_and_gradient(J, H, hessian_fortran)
-    Jdot_mu = np.zeros_like(J_mu)
+    t.mu = mu
+    t.J_mu[:] = J_mu
+    t.Jdot_mu[:] = 0.0
     if h > 0.0:
-        Jdot_mu = (_mu_and_gradient(J1, H1, hessian_fortran)[1] - J_mu) / h
-    R = np.ascontiguousarray(pose[:3, :3])
-    p = pose[:3, 3].copy()
-    return (M, Minv, Cc, g.copy(), nle.copy(), Lambda, Lambda_inv, Minv_JT @ Lambda, Q, singular,
-            R, p, J @ v, Jdot @ v, mu, J_mu, Jdot_mu, J_mu @ v, Jdot_mu @ v)  # fmt: skip
+        t.Jdot_mu[:] = (_mu_and_gradient(J1, H1, hessian_fortran)[1] - J_mu) / h
+    t.mu_dot = J_mu @ v
+    t.Jdot_mu_v = t.Jdot_mu @ v
+    return True

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .barrier import BarrierRow
-from .base import Controller, Decision, inverse_dynamics, unsolved
+from .barrier import manipulability_row
+from .base import Controller, Decision, decided, inverse_dynamics, unsolved
 from .params import Params
-from .passivity import TaskError
+from .passivity import task_error
 from .proposed import ACTIVE_MULTIPLIER
 from .qp import Constraint, Objective, QpSolver, least_squares
+from .reference import ReferenceState
 from .robot import Terms
 
 
@@ -24,8 +25,9 @@ class StandardQP(Controller):
     def __init__(self, solver: QpSolver | None = None) -> None:
         self.solver = solver or QpSolver()
 
-    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                 params: Params) -> Decision:  # fmt: skip
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+        err = task_error(terms, reference, params)
+        barrier = manipulability_row(terms, params)
         res = err.residual
         task = least_squares(res.A_qdd, res.A_ur @ u_nom + res.r0, params.w2)
         joint = least_squares(np.eye(terms.J.shape[1]), params.K_q * terms.v, params.w_q)
@@ -33,5 +35,6 @@ class StandardQP(Controller):
         qp = self.solver.solve(Objective(task.P + joint.P, task.c + joint.c), [cbf])
         if not qp.solved:
             return unsolved(terms, qp)
-        return Decision(tau=inverse_dynamics(terms, qp.x), qdd=qp.x, u_r=u_nom, qp=qp,
-                        cbf_active=bool(qp.duals[0] > ACTIVE_MULTIPLIER))  # fmt: skip
+        return decided(
+            err, inverse_dynamics(terms, qp.x), qp.x, u_nom, qp, cbf_active=bool(qp.duals[0] > ACTIVE_MULTIPLIER)
+        )

@@ -10,20 +10,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from .barrier import BarrierRow
-from .base import Controller, Decision, forward_dynamics
+from .base import Controller, Decision, decided, forward_dynamics
 from .params import Params
-from .passivity import TaskError, kd_vector
+from .passivity import kd_vector, task_error
+from .reference import ReferenceState
 from .robot import Terms
 
 
 class Unconstrained(Controller):
     name = "unconstrained"
 
-    def _control(self, terms: Terms, err: TaskError, barrier: BarrierRow, u_nom: np.ndarray,
-                 params: Params) -> Decision:  # fmt: skip
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+        err = task_error(terms, reference, params)
         L, Jbar = terms.Lambda, terms.Jbar
         f = L @ u_nom + L @ (terms.Q @ (terms.v - Jbar @ err.xdot)) - err.e - kd_vector(params) * err.xdot
         tau0 = -params.d_null * terms.v
         tau = terms.J.T @ f + terms.g + tau0 - terms.J.T @ (Jbar.T @ tau0)
-        return Decision(tau=tau, qdd=forward_dynamics(terms, tau), u_r=u_nom, qp=None)
+        return decided(err, tau, forward_dynamics(terms, tau), u_nom)

@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 from app.scenarios import Q0_PAPER
-from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, RobotModel, make_controller, nominal_input
+from controllers import (
+    CONTROLLER_NAMES,
+    Goal,
+    Params,
+    ReferenceState,
+    RobotModel,
+    Terms,
+    make_controller,
+    nominal_input,
+)
 from controllers.barrier import manipulability_row
 from controllers.passivity import kd_vector, task_error
 from controllers.qp import Constraint, Objective, QpSolver
@@ -120,18 +129,20 @@ def test_every_controller_survives_a_singular_state(robot: RobotModel) -> None:
 
 
 def test_failed_qp_falls_back(robot: RobotModel) -> None:
-    """A NaN in the model never reaches piqp: the controller reports it and returns τ = g − d v."""
+    """A NaN in the model or in u_nom never reaches piqp: the controller reports it and falls back."""
     q, v = NONSINGULAR[1]
     t = robot.terms(q, v)
-    broken = t._replace(J_mu=np.full(7, np.nan))
+    broken = Terms(t.packed.copy(), t.layout)
+    broken.J_mu[:] = np.nan
     ref = ReferenceState.at_rest(t.R, t.p)
     ref = ref._replace(xi=np.full(6, 0.1))
     for name in ("standard_qp", "proposed"):
-        cmd = make_controller(name, Q0_PAPER).step(broken, ref, np.full(6, np.nan), PARAMS)
-        assert cmd.fallback and cmd.qp_status == "invalid_input"
-        assert np.allclose(cmd.qdd, -PARAMS.d_fallback * v)  # inertia-scaled damping ...
-        assert np.allclose(cmd.tau, t.M @ cmd.qdd + t.C @ v + t.g)  # ... with gravity and Coriolis compensated
-        assert np.allclose(cmd.u_r, -PARAMS.kd_ref * ref.xi)  # the reference brakes, finite even if u_nom is not
+        for terms, u_nom in ((broken, np.zeros(6)), (t, np.full(6, np.nan))):  # a NaN in the model, in the input
+            cmd = make_controller(name, Q0_PAPER).step(terms, ref, u_nom, PARAMS)
+            assert cmd.fallback and cmd.qp_status == "invalid_input"
+            assert np.allclose(cmd.qdd, -PARAMS.d_fallback * v)  # inertia-scaled damping ...
+            assert np.allclose(cmd.tau, t.M @ cmd.qdd + t.C @ v + t.g)  # ... with gravity and Coriolis compensated
+            assert np.allclose(cmd.u_r, -PARAMS.kd_ref * ref.xi)  # the reference brakes, finite even if u_nom is not
 
 
 def test_fallback_is_stable_in_closed_loop() -> None:
