@@ -133,13 +133,12 @@ class RobotModel:
         self.tool_frame = tool_frame
         self._fid = model.getFrameId(tool_frame)
         self._data = model.createData()  # the tick's pass
-        self._data_fd = model.createData()  # the tick's pass at q + h v
         self._data_query = model.createData()  # tool_pose and manipulability, kept apart from the tick
-        self._hessian_order = self._detect_hessian_order()
         self.layout = TermsLayout(self.nv)
+        self._chain = _chain_masks(model, model.frames[self._fid].parentJoint)
         d, tool = self._data, self._data.oMf[self._fid]
         # Views of the Data members the kernel reads: pinocchio updates them in place, so no getter per tick.
-        self._data_views = (d.M, d.C, d.g, tool.rotation, tool.translation)
+        self._data_views = (d.M, d.C, d.g, d.J, d.dJ, tool.rotation, tool.translation)
 
     @classmethod
     def from_mjcf(cls, path: str | Path, tool_frame: str = "tool") -> RobotModel:
@@ -158,43 +157,25 @@ class RobotModel:
         """All model quantities at (q, v), computed once."""
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
-        J, Jdot, H, J1, H1, h = self.pinocchio_pass(q, v)  # NaN in, NaN out: the kernel checks q and v
+        self.pinocchio_pass(q, v)  # NaN in, NaN out: the kernel checks q and v
         layout = self.layout
         packed = np.empty(layout.size)
-        if not _task_space(packed, layout.dtype, q, v, *self._data_views, J, Jdot, H, J1, H1, h,
-                           self._hessian_order == "F"):  # fmt: skip
+        if not _task_space(packed, layout.dtype, q, v, *self._data_views, *self._chain):
             raise NonFiniteState(f"non-finite state q={q}, v={v}")
         return Terms(packed, layout)
 
-    def pinocchio_pass(self, q: np.ndarray, v: np.ndarray) -> tuple:
+    def pinocchio_pass(self, q: np.ndarray, v: np.ndarray) -> None:
         """Every pinocchio call one tick needs (the benchmark's floor times exactly this).
 
-        Fills the main Data (M's upper triangle, C, g, placements) and returns the tool's J, J̇ and
-        kinematic Hessian H at q, and J1, H1 at q + h v: J̇_μ is the forward difference of ∂μ/∂q along v over
-        1e-7 rad in joint space (stateless, no lag; against a central difference its relative error is ~1e-7
-        around μ ≈ ε and up to ~1e-4 as μ → 0, where it does not matter). h = 0 at rest. crba and the
-        gravity pass come first: computeCoriolisMatrix then leaves the joint placements, Jacobians and
-        their time variation dJ that the rest reads (cheaper by ~1.5 µs than computeAllTerms, whose
-        extras — centre of mass, energies — nothing uses).
+        Fills the tick's Data: M's upper triangle (crba), g, then C with the joints' world Jacobians J and
+        their rate dJ (computeCoriolisMatrix, which also places the joints), and the tool's placement. The
+        kernel derives everything else from these, the tool's kinematic Hessian and its rate included.
         """
-        m, d, d1, fid = self.model, self._data, self._data_fd, self._fid
+        m, d = self.model, self._data
         pin.crba(m, d, q)
         pin.computeGeneralizedGravity(m, d, q)
         pin.computeCoriolisMatrix(m, d, q, v)
-        pin.computeJointKinematicHessians(m, d)
-        pin.updateFramePlacement(m, d, fid)
-        speed = math.sqrt(v.dot(v))
-        h = 1e-7 / speed if speed > 0.0 else 0.0
-        pin.computeJointJacobians(m, d1, q + v * h if h > 0.0 else q)
-        pin.computeJointKinematicHessians(m, d1)
-        return (
-            pin.getFrameJacobian(m, d, fid, _LWA),
-            pin.getFrameJacobianTimeVariation(m, d, fid, _LWA),
-            pin.getFrameKinematicHessian(m, d, fid, _LWA),
-            pin.getFrameJacobian(m, d1, fid, _LWA),
-            pin.getFrameKinematicHessian(m, d1, fid, _LWA),
-            h,
-        )
+        pin.updateFramePlacement(m, d, self._fid)
 
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """Tool pose at q (forward kinematics only)."""
@@ -208,34 +189,19 @@ class RobotModel:
         J = pin.getFrameJacobian(self.model, d, self._fid, _LWA)
         return _mu(J)
 
-    # -- manipulability and its derivatives -------------------------------------------------------
 
-    def _detect_hessian_order(self) -> str:
-        """pinocchio 4.1 returns the kinematic Hessian's column-major buffer read in C order; find out
-        which layout this build uses by one finite-difference column."""
-        rng = np.random.default_rng(0)
-        q = pin.randomConfiguration(self.model, -np.ones(self.nv), np.ones(self.nv)) + 0.1 * rng.standard_normal(
-            self.nv
-        )
-        d = self._data_fd
-        pin.computeJointJacobians(self.model, d, q)
-        pin.computeJointKinematicHessians(self.model, d)
-        raw = pin.getFrameKinematicHessian(self.model, d, self._fid, _LWA)
-        k, h = self.nv - 2, 1e-6
-        e = np.zeros(self.nv)
-        e[k] = h
-        fd = (self._jacobian_at(q + e) - self._jacobian_at(q - e)) / (2 * h)
-        candidates = {"C": raw, "F": np.reshape(raw.ravel(order="C"), raw.shape, order="F")}
-        errors = {order: np.abs(H[:, :, k] - fd).max() for order, H in candidates.items()}
-        order = min(errors, key=errors.get)
-        if errors[order] > 1e-6:
-            raise ModelError(f"pinocchio's kinematic Hessian matches no known layout (errors {errors})")
-        return order
-
-    def _jacobian_at(self, q: np.ndarray) -> np.ndarray:
-        d = self.model.createData()
-        pin.computeJointJacobians(self.model, d, q)
-        return pin.getFrameJacobian(self.model, d, self._fid, _LWA)
+def _chain_masks(model: pin.Model, joint: int) -> tuple[np.ndarray, np.ndarray]:
+    """For the frame on `joint`: which velocity columns move it, (nv,), and ancestor[k, i], whether joint
+    column k is a strict ancestor of column i, (nv, nv) (then moving q_k moves joint i's axis). As floats, 0/1."""
+    col = {j: model.joints[j].idx_v for j in range(1, model.njoints)}
+    in_chain = np.zeros(model.nv)
+    ancestor = np.zeros((model.nv, model.nv))
+    for j in model.supports[joint][1:]:
+        in_chain[col[j]] = 1.0
+    for i in range(1, model.njoints):
+        for k in model.supports[i][1:-1]:
+            ancestor[col[k], col[i]] = 1.0
+    return in_chain, ancestor
 
 
 def _mu(J: np.ndarray) -> float:
@@ -310,41 +276,110 @@ def _spd_inverse(A: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 @kernel
-def _mu_and_gradient(J: np.ndarray, H: np.ndarray, hessian_fortran: bool) -> tuple[float, np.ndarray]:
-    """μ = sqrt(det JJᵀ) and ∂μ/∂q_k = μ tr(∂J/∂q_k J†) = μ Σ_{a,i} ∂J[a,i]/∂q_k W[a,i], W = (JJᵀ)⁻¹J.
+def _add_cross(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+    """out += a × b, in place, for 3-vectors (views; nothing is allocated)."""
+    out[0] += a[1] * b[2] - a[2] * b[1]
+    out[1] += a[2] * b[0] - a[0] * b[2]
+    out[2] += a[0] * b[1] - a[1] * b[0]
 
-    H is pinocchio's kinematic Hessian as returned; read in Fortran order, H[a, i, k] = ∂J[a, i]/∂q_k."""
+
+@kernel
+def _add_motion_cross(out: np.ndarray, m1: np.ndarray, m2: np.ndarray) -> None:
+    """out += m1 ×ₘ m2, the spatial motion cross product of [linear; angular] 6-vectors: (ω₁ × v₂ + v₁ × ω₂,
+    ω₁ × ω₂)."""
+    _add_cross(out[:3], m1[3:], m2[:3])
+    _add_cross(out[:3], m1[:3], m2[3:])
+    _add_cross(out[3:], m1[3:], m2[3:])
+
+
+@kernel
+def _tool_derivatives(S, dS, p, v, in_chain, ancestor):  # noqa: ANN001, ANN202
+    """The tool's J, J̇ (6, n), and its kinematic Hessian and that Hessian's rate, H[i, k] = ∂J[:, i]/∂q_k and Ḣ
+    (n, n, 6), world-aligned at the tool point p, from the joints' motion subspaces S (pinocchio's data.J:
+    world frame, at the world origin) and their rate Ṡ (data.dJ).
+
+    For 1-dof joints ∂S_i/∂q_k = S_k ×ₘ S_i when joint k is a strict ancestor of joint i and 0 otherwise, so
+    Ḣ needs no third derivative: d/dt (S_k ×ₘ S_i) = Ṡ_k ×ₘ S_i + S_k ×ₘ Ṡ_i. At the point, J_lin,i = S_lin,i +
+    S_ang,i × p, and every derivative of it picks up the terms of the moving p (∂p/∂q_k = J_lin,k, ṗ = J_lin v).
+    """
+    n = S.shape[1]
+    Sw = np.zeros((n, 6))  # Sw[i] = S[:, i] for the joints that move the tool, else 0
+    dSw = np.zeros((n, 6))
+    for i in range(n):
+        if in_chain[i] > 0.0:
+            Sw[i] = S[:, i]
+            dSw[i] = dS[:, i]
+    Jt = Sw.copy()  # Jᵀ and J̇ᵀ: rows are the columns of J and J̇
+    for i in range(n):
+        _add_cross(Jt[i, :3], Sw[i, 3:], p)
+    p_dot = np.zeros(3)  # ṗ = J_lin v
+    for i in range(n):
+        p_dot += Jt[i, :3] * v[i]
+    Jdt = dSw.copy()
+    for i in range(n):
+        _add_cross(Jdt[i, :3], dSw[i, 3:], p)
+        _add_cross(Jdt[i, :3], Sw[i, 3:], p_dot)
+    H = np.zeros((n, n, 6))
+    H_dot = np.zeros((n, n, 6))
+    for i in range(n):
+        if in_chain[i] == 0.0:
+            continue
+        for k in range(n):
+            h, h_dot = H[i, k], H_dot[i, k]
+            if ancestor[k, i] > 0.0:  # ∂S_i/∂q_k and its rate, then shifted to p
+                _add_motion_cross(h, Sw[k], Sw[i])
+                _add_motion_cross(h_dot, dSw[k], Sw[i])
+                _add_motion_cross(h_dot, Sw[k], dSw[i])
+                _add_cross(h_dot[:3], h_dot[3:], p)
+                _add_cross(h_dot[:3], h[3:], p_dot)
+                _add_cross(h[:3], h[3:], p)
+            _add_cross(h[:3], Sw[i, 3:], Jt[k, :3])  # S_ang,i × ∂p/∂q_k
+            _add_cross(h_dot[:3], dSw[i, 3:], Jt[k, :3])
+            _add_cross(h_dot[:3], Sw[i, 3:], Jdt[k, :3])
+    return np.ascontiguousarray(Jt.T), np.ascontiguousarray(Jdt.T), H, H_dot
+
+
+@kernel
+def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
+    """μ = sqrt(det A), A = J Jᵀ, its gradient and that gradient's rate along v (H, Ḣ as `_tool_derivatives`).
+
+    ∂μ/∂q_k = μ g_k with g_k = tr(J† ∂J/∂q_k) = Σ_{i,a} H[i,k,a] W[a,i], W = A⁻¹ J (= J†ᵀ); then
+    d/dt ∂μ/∂q_k = μ̇ g_k + μ ġ_k, ġ_k = Σ Ḣ[i,k,a] W[a,i] + H[i,k,a] Ẇ[a,i], Ẇ = A⁻¹ (J̇ − Ȧ W). All zero where
+    J loses rank (μ = 0)."""
     rows, n = J.shape
     L, ok = _cholesky(J @ J.T)
-    grad = np.zeros(n)
-    if not ok:  # rank-deficient J: μ = 0
-        return 0.0, grad
+    grad, grad_dot = np.zeros(n), np.zeros(n)
+    if not ok:
+        return 0.0, grad, grad_dot
     mu = 1.0
     for a in range(rows):
         mu *= L[a, a]  # det(JJᵀ) = Π L_aa²
     W = _cho_solve(L, J)
-    flat = H.ravel()  # H is C-contiguous as pinocchio returns it
-    # Fortran reading: H[a, i, k] at a + rows (i + n k); C reading: (a n + i) n + k
-    stride_a, stride_i, stride_k = (1, rows, rows * n) if hessian_fortran else (n * n, n, 1)
-    for k in range(n):
-        s = 0.0
-        for i in range(n):
+    JdotJT = Jdot @ J.T
+    W_dot = _cho_solve(L, Jdot - (JdotJT + JdotJT.T) @ W)
+    g, g_dot = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        for k in range(n):
             for a in range(rows):
-                s += flat[a * stride_a + i * stride_i + k * stride_k] * W[a, i]
-        grad[k] = mu * s
-    return mu, grad
+                g[k] += H[i, k, a] * W[a, i]
+                g_dot[k] += H_dot[i, k, a] * W[a, i] + H[i, k, a] * W_dot[a, i]
+    grad[:] = mu * g
+    mu_dot = grad @ v
+    grad_dot[:] = mu_dot * g + mu * g_dot
+    return mu, grad, grad_dot
 
 
 @kernel
-def _task_space(out, layout, q, v, M_upper, C, g, R, p, J, Jdot, H, J1, H1, h, hessian_fortran):  # noqa: ANN001, ANN201
-    """Fill the `Terms` buffer `out` (viewed as one record of the `layout` dtype): q, v and pinocchio's M
-    (upper triangle), C, g, the tool's R and p, J, J̇ as given; nle = C v + g, M⁻¹ (Cholesky), Λ, Λ⁻¹ = J M⁻¹ Jᵀ,
-    J̄ = M⁻¹ Jᵀ Λ, Q = J M⁻¹ C − J̇, singular, ξ = J v, J̇ v, μ, ∂μ/∂q, and d/dt ∂μ/∂q as the forward
-    difference to (J1, H1) a step h along v (h = 0: at rest, the rate is 0), μ̇ and J̇_μ v. False, and
-    nothing filled, if q or v is not finite."""
+def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancestor):  # noqa: ANN001, ANN201
+    """Fill the `Terms` buffer `out` (viewed as one record of the `layout` dtype) from q, v and pinocchio's
+    M (upper triangle), C, g, the joints' world Jacobians S and their rate Ṡ, and the tool's R and p: the tool's
+    J, J̇ (`_tool_derivatives`), nle = C v + g, M⁻¹ (Cholesky), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ,
+    Q = J M⁻¹ C − J̇, singular, ξ = J v, J̇ v, μ, ∂μ/∂q and its rate (`_manipulability`), μ̇ and J̇_μ v. False,
+    and nothing filled, if q or v is not finite."""
     if not (np.isfinite(q).all() and np.isfinite(v).all()):
         return False
     t = out.view(layout)[0]
+    J, Jdot, H, H_dot = _tool_derivatives(S, dS, p, v, in_chain, ancestor)
     t.q[:] = q
     t.v[:] = v
     M = _symmetric(M_upper)
@@ -369,12 +404,10 @@ def _task_space(out, layout, q, v, M_upper, C, g, R, p, J, Jdot, H, J1, H1, h, h
     t.Lambda[:, :] = Lambda
     t.Jbar[:, :] = Minv_JT @ Lambda
     t.Q[:, :] = J @ (Minv @ t.C) - Jdot
-    mu, J_mu = _mu_and_gradient(J, H, hessian_fortran)
+    mu, J_mu, Jdot_mu = _manipulability(J, Jdot, H, H_dot, v)
     t.mu = mu
     t.J_mu[:] = J_mu
-    t.Jdot_mu[:] = 0.0
-    if h > 0.0:
-        t.Jdot_mu[:] = (_mu_and_gradient(J1, H1, hessian_fortran)[1] - J_mu) / h
+    t.Jdot_mu[:] = Jdot_mu
     t.mu_dot = J_mu @ v
-    t.Jdot_mu_v = t.Jdot_mu @ v
+    t.Jdot_mu_v = Jdot_mu @ v
     return True
