@@ -41,10 +41,7 @@ class Tick(NamedTuple):
     """One control period. State, reference and command are those at the start of the tick."""
 
     t: float  # simulated time at the start of the tick, s
-    q: np.ndarray
-    v: np.ndarray
-    tool_R: np.ndarray
-    tool_p: np.ndarray
+    terms: Terms  # the model at the tick's state
     reference: ReferenceState
     goal: Goal
     command: Command
@@ -52,6 +49,22 @@ class Tick(NamedTuple):
     terms_time_s: float  # wall time of RobotModel.terms
     step_time_s: float  # wall time of terms + controller step
     joint_limit: bool = False  # MuJoCo enforced a joint range during the tick (a force the model omits)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.terms.q
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.terms.v
+
+    @property
+    def tool_R(self) -> np.ndarray:
+        return self.terms.R
+
+    @property
+    def tool_p(self) -> np.ndarray:
+        return self.terms.p
 
 
 @dataclass
@@ -194,8 +207,8 @@ class Session:
             diverged = not (v_next.dot(v_next) <= MAX_JOINT_SPEED**2 and math.isfinite(q_next.dot(q_next))
                             and math.isfinite(xi_r.dot(xi_r)))  # fmt: skip
         tick = Tick(
-            t=self.time, q=q, v=v, tool_R=terms.R, tool_p=terms.p, reference=ref, goal=goal, command=command,
-            diverged=diverged, terms_time_s=terms_done - start, step_time_s=done - start, joint_limit=joint_limit,
+            t=self.time, terms=terms, reference=ref, goal=goal, command=command, diverged=diverged,
+            terms_time_s=terms_done - start, step_time_s=done - start, joint_limit=joint_limit,
         )  # fmt: skip
         self.time += self.dt
         return tick

@@ -60,9 +60,11 @@ class Sim:
         self._tool_body = int(self.model.site_bodyid[self._site])
         self._push = np.zeros(3)
         self._pushing = False
-        # Plain slices when the joints are contiguous in MuJoCo (they are for this arm): cheaper than fancy indexing.
-        self._qpos = _as_slice(self.map.qpos)
-        self._dof = _as_slice(self.map.dof)
+        # Views of the arm's entries when the joints are contiguous in MuJoCo (they are for this arm); MjData's
+        # arrays never move, and a view made once saves the property access and the fancy indexing per tick.
+        qpos, dof, act = _as_slice(self.map.qpos), _as_slice(self.map.dof), _as_slice(self.map.actuator)
+        contiguous = all(isinstance(i, slice) for i in (qpos, dof, act))
+        self._views = (self.data.qpos[qpos], self.data.qvel[dof], self.data.ctrl[act]) if contiguous else None
 
     @property
     def time(self) -> float:
@@ -83,10 +85,15 @@ class Sim:
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, v) in the controller's joint order (copies)."""
-        return self.data.qpos[self._qpos].copy(), self.data.qvel[self._dof].copy()
+        if self._views is not None:
+            return self._views[0].copy(), self._views[1].copy()
+        return self.data.qpos[self.map.qpos], self.data.qvel[self.map.dof]
 
     def set_torque(self, tau: np.ndarray) -> None:
-        self.data.ctrl[self.map.actuator] = tau
+        if self._views is not None:
+            self._views[2][:] = tau
+        else:
+            self.data.ctrl[self.map.actuator] = tau
 
     def set_push(self, force: np.ndarray) -> None:
         """A world-frame force (N) acting at the tool point until changed; zero to release."""

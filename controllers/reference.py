@@ -11,6 +11,9 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from .jit import kernel
+from .so3 import exp3, log3
+
 
 class ReferenceState(NamedTuple):
     """Pose and twist of the reference. Shapes: R (3, 3), p (3,), xi (6,) = [v_r; ω_r]."""
@@ -25,9 +28,7 @@ class ReferenceState(NamedTuple):
 
     def integrate(self, u_r: np.ndarray, dt: float) -> ReferenceState:
         """One semi-implicit Euler step: ξ += u dt, p += v dt, R ← Exp(ω dt) R."""
-        xi = self.xi + np.asarray(u_r) * dt
-        R = pin.exp3(xi[3:] * dt) @ self.R
-        return ReferenceState(R=R, p=self.p + xi[:3] * dt, xi=xi)
+        return ReferenceState(*_integrate(self.R, self.p, self.xi, np.asarray(u_r, dtype=float), dt))
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,9 +45,28 @@ class Goal:
 
 def pose_error(R: np.ndarray, p: np.ndarray, goal: Goal) -> np.ndarray:
     """X ⊖ X_goal = (p − p_goal, log(R R_goalᵀ)), world-aligned, (6,)."""
-    return np.concatenate([p - goal.p, pin.log3(R @ goal.R.T)])
+    return _pose_error(R, p, goal.R, goal.p)
 
 
 def nominal_input(ref: ReferenceState, goal: Goal, kp: float, kd: float) -> np.ndarray:
     """u_nom = −K_P^ref (X_r ⊖ X_goal) − K_D^ref ξ_r."""
-    return -kp * pose_error(ref.R, ref.p, goal) - kd * ref.xi
+    return _nominal_input(ref.R, ref.p, ref.xi, goal.R, goal.p, kp, kd)
+
+
+@kernel
+def _integrate(R, p, xi, u_r, dt):  # noqa: ANN001, ANN202
+    xi_next = xi + u_r * dt
+    return exp3(xi_next[3:] * dt) @ R, p + xi_next[:3] * dt, xi_next
+
+
+@kernel
+def _pose_error(R, p, goal_R, goal_p):  # noqa: ANN001, ANN202
+    err = np.empty(6)
+    err[:3] = p - goal_p
+    err[3:] = log3(R @ goal_R.T)
+    return err
+
+
+@kernel
+def _nominal_input(R, p, xi, goal_R, goal_p, kp, kd):  # noqa: ANN001, ANN202
+    return -kp * _pose_error(R, p, goal_R, goal_p) - kd * xi

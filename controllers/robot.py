@@ -1,9 +1,12 @@
 """The controller's model of the arm: pinocchio built from the MJCF, one `Terms` snapshot per tick.
 
-Everything a controller needs at (q, v) is computed once in `RobotModel.terms` and handed over as an
-immutable record, so the controllers never call pinocchio themselves. The pinocchio calls fill one
-`pin.Data`; the small dense algebra that follows (task-space inertia, manipulability and its derivatives)
-runs in one compiled kernel (`_task_space`), since at 7 joints numpy's per-call overhead would dominate.
+Everything a controller needs at (q, v) is computed once in `RobotModel.terms` and handed over as one
+record, so the controllers never call pinocchio themselves. Four pinocchio calls fill one `pin.Data`
+(M, g, C with the joints' world Jacobians and their rate, the tool's placement); one compiled kernel
+(`_task_space`) derives the rest: the tool's Jacobian, its rate and its kinematic Hessian and that
+Hessian's rate (from the joints' motion subspaces), the task-space inertia, and the manipulability with
+its gradient and the gradient's rate. At 7 joints numpy's and pinocchio's per-call overhead (~0.5–2 µs a
+call) would dominate arithmetic this small.
 
 Conventions: J is the 6×nv Jacobian of the tool frame in LOCAL_WORLD_ALIGNED, rows [linear; angular];
 twists ξ = J v are world-aligned and taken at the tool point.
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 
@@ -276,20 +280,18 @@ def _spd_inverse(A: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 @kernel
-def _add_cross(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
-    """out += a × b, in place, for 3-vectors (views; nothing is allocated)."""
-    out[0] += a[1] * b[2] - a[2] * b[1]
-    out[1] += a[2] * b[0] - a[0] * b[2]
-    out[2] += a[0] * b[1] - a[1] * b[0]
+def _cross(a: tuple, b: tuple) -> tuple:
+    """a × b of 3-vectors held as tuples (registers, not arrays: nothing is allocated)."""
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
 
 
 @kernel
-def _add_motion_cross(out: np.ndarray, m1: np.ndarray, m2: np.ndarray) -> None:
-    """out += m1 ×ₘ m2, the spatial motion cross product of [linear; angular] 6-vectors: (ω₁ × v₂ + v₁ × ω₂,
-    ω₁ × ω₂)."""
-    _add_cross(out[:3], m1[3:], m2[:3])
-    _add_cross(out[:3], m1[:3], m2[3:])
-    _add_cross(out[3:], m1[3:], m2[3:])
+def _add(*vectors: tuple) -> tuple:
+    """The sum of 3-vectors held as tuples."""
+    x = y = z = 0.0
+    for u in vectors:
+        x, y, z = x + u[0], y + u[1], z + u[2]
+    return x, y, z
 
 
 @kernel
@@ -298,45 +300,44 @@ def _tool_derivatives(S, dS, p, v, in_chain, ancestor):  # noqa: ANN001, ANN202
     (n, n, 6), world-aligned at the tool point p, from the joints' motion subspaces S (pinocchio's data.J:
     world frame, at the world origin) and their rate Ṡ (data.dJ).
 
-    For 1-dof joints ∂S_i/∂q_k = S_k ×ₘ S_i when joint k is a strict ancestor of joint i and 0 otherwise, so
-    Ḣ needs no third derivative: d/dt (S_k ×ₘ S_i) = Ṡ_k ×ₘ S_i + S_k ×ₘ Ṡ_i. At the point, J_lin,i = S_lin,i +
-    S_ang,i × p, and every derivative of it picks up the terms of the moving p (∂p/∂q_k = J_lin,k, ṗ = J_lin v).
+    For 1-dof joints ∂S_i/∂q_k = S_k ×ₘ S_i when joint k is a strict ancestor of joint i and 0 otherwise, with
+    the motion cross product (v_k, ω_k) ×ₘ (v_i, ω_i) = (ω_k × v_i + v_k × ω_i, ω_k × ω_i); so Ḣ needs no third
+    derivative: d/dt (S_k ×ₘ S_i) = Ṡ_k ×ₘ S_i + S_k ×ₘ Ṡ_i. At the point, J_lin,i = v_i + ω_i × p, and every
+    derivative of it picks up the terms of the moving p (∂p/∂q_k = J_lin,k, ṗ = J_lin v).
     """
     n = S.shape[1]
-    Sw = np.zeros((n, 6))  # Sw[i] = S[:, i] for the joints that move the tool, else 0
-    dSw = np.zeros((n, 6))
+    P = (p[0], p[1], p[2])
+    lin = [(S[0, i], S[1, i], S[2, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
+    ang = [(S[3, i], S[4, i], S[5, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
+    dlin = [(dS[0, i], dS[1, i], dS[2, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
+    dang = [(dS[3, i], dS[4, i], dS[5, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
+    J_lin = [_add(lin[i], _cross(ang[i], P)) for i in range(n)]
+    P_dot = (0.0, 0.0, 0.0)  # ṗ = J_lin v
     for i in range(n):
-        if in_chain[i] > 0.0:
-            Sw[i] = S[:, i]
-            dSw[i] = dS[:, i]
-    Jt = Sw.copy()  # Jᵀ and J̇ᵀ: rows are the columns of J and J̇
+        P_dot = _add(P_dot, (J_lin[i][0] * v[i], J_lin[i][1] * v[i], J_lin[i][2] * v[i]))
+    Jdot_lin = [_add(dlin[i], _cross(dang[i], P), _cross(ang[i], P_dot)) for i in range(n)]
+    J, Jdot = np.zeros((6, n)), np.zeros((6, n))
+    H, H_dot = np.zeros((n, n, 6)), np.zeros((n, n, 6))
     for i in range(n):
-        _add_cross(Jt[i, :3], Sw[i, 3:], p)
-    p_dot = np.zeros(3)  # ṗ = J_lin v
-    for i in range(n):
-        p_dot += Jt[i, :3] * v[i]
-    Jdt = dSw.copy()
-    for i in range(n):
-        _add_cross(Jdt[i, :3], dSw[i, 3:], p)
-        _add_cross(Jdt[i, :3], Sw[i, 3:], p_dot)
-    H = np.zeros((n, n, 6))
-    H_dot = np.zeros((n, n, 6))
-    for i in range(n):
+        for a in range(3):
+            J[a, i], J[3 + a, i] = J_lin[i][a], ang[i][a]
+            Jdot[a, i], Jdot[3 + a, i] = Jdot_lin[i][a], dang[i][a]
         if in_chain[i] == 0.0:
             continue
         for k in range(n):
-            h, h_dot = H[i, k], H_dot[i, k]
-            if ancestor[k, i] > 0.0:  # ∂S_i/∂q_k and its rate, then shifted to p
-                _add_motion_cross(h, Sw[k], Sw[i])
-                _add_motion_cross(h_dot, dSw[k], Sw[i])
-                _add_motion_cross(h_dot, Sw[k], dSw[i])
-                _add_cross(h_dot[:3], h_dot[3:], p)
-                _add_cross(h_dot[:3], h[3:], p_dot)
-                _add_cross(h[:3], h[3:], p)
-            _add_cross(h[:3], Sw[i, 3:], Jt[k, :3])  # S_ang,i × ∂p/∂q_k
-            _add_cross(h_dot[:3], dSw[i, 3:], Jt[k, :3])
-            _add_cross(h_dot[:3], Sw[i, 3:], Jdt[k, :3])
-    return np.ascontiguousarray(Jt.T), np.ascontiguousarray(Jdt.T), H, H_dot
+            h = _cross(ang[i], J_lin[k])  # ω_i × ∂p/∂q_k
+            h_dot = _add(_cross(dang[i], J_lin[k]), _cross(ang[i], Jdot_lin[k]))
+            if ancestor[k, i] > 0.0:  # ∂S_i/∂q_k and its rate, shifted to p
+                h_ang = _cross(ang[k], ang[i])
+                h_dot_ang = _add(_cross(dang[k], ang[i]), _cross(ang[k], dang[i]))
+                h = _add(h, _cross(ang[k], lin[i]), _cross(lin[k], ang[i]), _cross(h_ang, P))
+                h_dot = _add(h_dot, _cross(dang[k], lin[i]), _cross(dlin[k], ang[i]), _cross(ang[k], dlin[i]),
+                             _cross(lin[k], dang[i]), _cross(h_dot_ang, P), _cross(h_ang, P_dot))  # fmt: skip
+                for a in range(3):
+                    H[i, k, 3 + a], H_dot[i, k, 3 + a] = h_ang[a], h_dot_ang[a]
+            for a in range(3):
+                H[i, k, a], H_dot[i, k, a] = h[a], h_dot[a]
+    return J, Jdot, H, H_dot
 
 
 @kernel

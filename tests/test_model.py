@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from app.sim import Sim, joint_mapping
-from controllers import RobotModel
+from controllers import RobotModel, Terms
 
 from .conftest import random_states
 
@@ -72,9 +73,8 @@ def test_jacobian_rate_and_manipulability_derivatives(robot: RobotModel) -> None
                             for e in np.eye(7)])  # fmt: skip
         assert rel_err(t.J_mu, grad_fd) <= 1e-6
         assert t.mu == pytest.approx(robot.manipulability(q), rel=1e-12)
-        h2 = 1e-5
-        Jmu_fd = (robot.terms(q + h2 * v, v).J_mu - robot.terms(q - h2 * v, v).J_mu) / (2 * h2)
-        assert rel_err(t.Jdot_mu, Jmu_fd) <= 1e-5
+        Jmu_fd = (robot.terms(q + h * v, v).J_mu - robot.terms(q - h * v, v).J_mu) / (2 * h)
+        assert rel_err(t.Jdot_mu, Jmu_fd) <= 1e-6
 
 
 def test_task_space_inertia_identities(robot: RobotModel) -> None:
@@ -116,3 +116,33 @@ def test_singular_and_non_finite_states(robot: RobotModel) -> None:
     assert not robot.terms(*STATES[0]).singular
     with pytest.raises(NonFiniteState):
         robot.terms(np.full(7, np.nan), np.zeros(7))
+
+
+@pytest.mark.parametrize("frame", ["tool", "forearm_link"])
+def test_tool_kinematics_match_pinocchio(robot: RobotModel, frame: str) -> None:
+    """J and J̇, which the kernel builds from the joints' motion subspaces, against pinocchio's own frame
+    Jacobian and its time variation; on a frame that only joints 1–4 move, too (its other columns are 0)."""
+    model = robot if frame == "tool" else RobotModel(robot.model, tool_frame=frame)
+    fid, data = model.model.getFrameId(frame), model.model.createData()
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    for q, v in STATES[:5]:
+        t = model.terms(q, v)
+        pin.computeJointJacobiansTimeVariation(model.model, data, q, v)
+        pin.updateFramePlacements(model.model, data)
+        assert np.allclose(t.J, pin.getFrameJacobian(model.model, data, fid, lwa), atol=1e-12)
+        assert np.allclose(t.Jdot, pin.getFrameJacobianTimeVariation(model.model, data, fid, lwa), atol=1e-11)
+    if frame != "tool":
+        assert np.all(t.J[:, 4:] == 0.0) and t.mu < 1e-12  # four joints cannot span six task directions
+
+
+def test_terms_attributes_are_views_of_one_buffer(robot: RobotModel) -> None:
+    """What a kernel reads (`packed`) and what Python reads (the attributes) are the same memory; a copy
+    of the buffer is a separate snapshot."""
+    q, v = STATES[0]
+    t = robot.terms(q, v)
+    for name in ("M", "J", "Lambda", "J_mu", "p"):
+        assert np.shares_memory(getattr(t, name), t.packed)
+    copy = Terms(t.packed.copy(), t.layout)
+    copy.J_mu[:] = 0.0
+    assert np.any(t.J_mu != 0.0) and not np.shares_memory(copy.M, t.packed)
+    assert t.layout.size == t.packed.size and t.singular is False and isinstance(t.mu, float)
