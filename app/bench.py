@@ -116,7 +116,7 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
             if solver is None:
                 solver = piqp_solvers[h_u.shape[0]] = controllers["proposed"].solver.configured_piqp()
             start = time.perf_counter()
-            solver.setup(P, c, G=G, h_l=h_l, h_u=h_u)
+            solver.setup(P, c, None, None, G, h_l, h_u)  # positional, as the controllers call it
             solver.solve()
             done = time.perf_counter()
             if keep:

@@ -51,6 +51,7 @@ class Decision(NamedTuple):
     qp: QpSolution | None
     V: float
     Vdot: float  # V̇ at this q̈ and u_r
+    tau_finite: bool  # every entry of τ is finite (else `step` falls back)
     cbf_active: bool = False
     passivity_active: bool = False
 
@@ -65,26 +66,17 @@ class Controller(ABC):
         start = time.perf_counter()
         decision = self._control(terms, reference, u_nom, params)
         qp = decision.qp
-        use_fallback = (qp is not None and not qp.solved) or not math.isfinite(decision.tau.dot(decision.tau))
+        use_fallback = (qp is not None and not qp.solved) or not decision.tau_finite
         if use_fallback:
             decision = fallback(terms, reference, params, qp)
-        mu = terms.mu
+        d, mu = decision, terms.mu
+        # Positional, in Command's field order (on this path keywords cost ~1 µs more).
         return Command(
-            controller=self.name,
-            tau=decision.tau,
-            u_r=decision.u_r,
-            qdd=decision.qdd,
-            fallback=use_fallback,
-            qp_status=qp.status if qp is not None else "none",
-            V=decision.V,
-            Vdot=decision.Vdot,
-            mu=mu,
-            h=mu - params.epsilon,  # the barrier value of barrier.py
-            cbf_active=decision.cbf_active,
-            passivity_active=decision.passivity_active,
-            build_time_s=qp.started_at - start if qp is not None else 0.0,
-            solve_time_s=qp.solve_time_s if qp is not None else 0.0,
-        )
+            self.name, d.tau, d.u_r, d.qdd, use_fallback, qp.status if qp is not None else "none", d.V, d.Vdot, mu,
+            mu - params.epsilon,  # h, the barrier value of barrier.py
+            d.cbf_active, d.passivity_active, qp.started_at - start if qp is not None else 0.0,
+            qp.solve_time_s if qp is not None else 0.0,
+        )  # fmt: skip
 
     @abstractmethod
     def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
@@ -94,7 +86,8 @@ class Controller(ABC):
 def decided(err: TaskError, tau: np.ndarray, qdd: np.ndarray, u_r: np.ndarray, qp: QpSolution | None = None,
             cbf_active: bool = False) -> Decision:  # fmt: skip
     """A Decision whose V and V̇ come from the tick's task error."""
-    return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=qp, V=err.V, Vdot=float(err.vdot(qdd, u_r)), cbf_active=cbf_active)
+    return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=qp, V=err.V, Vdot=float(err.vdot(qdd, u_r)),
+                    tau_finite=math.isfinite(tau.dot(tau)), cbf_active=cbf_active)  # fmt: skip
 
 
 def fallback(terms: Terms, reference: ReferenceState, params: Params, qp: QpSolution | None) -> Decision:
@@ -114,7 +107,7 @@ def fallback(terms: Terms, reference: ReferenceState, params: Params, qp: QpSolu
 def unsolved(terms: Terms, qp: QpSolution) -> Decision:
     """What a QP controller returns when its solve failed; `Controller.step` replaces it by `fallback`."""
     nan = np.full_like(terms.v, np.nan)
-    return Decision(tau=nan, qdd=nan, u_r=np.full(6, np.nan), qp=qp, V=math.nan, Vdot=math.nan)
+    return Decision(tau=nan, qdd=nan, u_r=np.full(6, np.nan), qp=qp, V=math.nan, Vdot=math.nan, tau_finite=False)
 
 
 def inverse_dynamics(terms: Terms, qdd: np.ndarray) -> np.ndarray:

@@ -48,9 +48,10 @@ class Proposed(Controller):
         qp = self.solver.solve_stacked(P, c, G, h, finite=finite)
         if not qp.solved:
             return unsolved(terms, qp)
-        qdd, u_r, tau, Vdot, cbf_active, passivity_active = _unpack(qp.x, qp.duals, terms.packed, terms.layout.dtype, vdot,
-                                                                    ACTIVE_MULTIPLIER)  # fmt: skip
-        return Decision(tau, qdd, u_r, qp, V, Vdot, cbf_active, passivity_active)
+        qdd, u_r, tau, Vdot, tau_finite, cbf_active, passivity_active = _unpack(
+            qp.x, qp.duals, terms.packed, terms.layout.dtype, vdot, ACTIVE_MULTIPLIER
+        )
+        return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active)
 
 
 @kernel
@@ -75,12 +76,14 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, kp, k_R, kd_lin, kd_an
 
 @kernel
 def _unpack(x, duals, packed, layout, vdot, active):  # noqa: ANN001, ANN202
-    """q̈, u_r, τ = M q̈ + C v + g, V̇ at the solution, and which rows bind (multiplier above `active`)."""
+    """q̈, u_r, τ = M q̈ + C v + g, V̇ at the solution, whether τ is finite, and which rows bind (multiplier
+    above `active`)."""
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     qdd = x[:nv].copy()
     u_r = x[nv:].copy()
-    return (qdd, u_r, t.M @ qdd + t.nle, vdot[:-1] @ x + vdot[-1], duals[0] > active,
+    tau = t.M @ qdd + t.nle
+    return (qdd, u_r, tau, vdot[:-1] @ x + vdot[-1], np.isfinite(tau).all(), duals[0] > active,
             duals.shape[0] > 1 and duals[1] > active)  # fmt: skip
 
 

@@ -36,15 +36,17 @@ class TermsLayout:
     def __init__(self, nv: int) -> None:
         n = nv
         self.dtype = np.dtype([
+            ("mu", float), ("mu_dot", float), ("Jdot_mu_v", float), ("singular", float),  # first: offsets 0–3 for any nv
             ("q", float, n), ("v", float, n), ("M", float, (n, n)), ("C", float, (n, n)), ("g", float, n),
             ("nle", float, n), ("J", float, (6, n)), ("Jdot", float, (6, n)), ("Jdot_v", float, 6),
             ("R", float, (3, 3)), ("p", float, 3), ("xi", float, 6), ("J_mu", float, n), ("Jdot_mu", float, n),
             ("Minv", float, (n, n)), ("Lambda", float, (6, 6)), ("Lambda_inv", float, (6, 6)), ("Jbar", float, (n, 6)),
-            ("Q", float, (6, n)), ("mu", float), ("mu_dot", float), ("Jdot_mu_v", float), ("singular", float),
+            ("Q", float, (6, n)),
         ])  # fmt: skip
         self.size = self.dtype.itemsize // 8
         self.slices = {name: (offset // 8, offset // 8 + max(1, math.prod(sub.shape)), sub.shape)
                        for name, (sub, offset) in self.dtype.fields.items()}  # fmt: skip
+        assert [self.slices[name][0] for name in ("mu", "mu_dot", "Jdot_mu_v", "singular")] == [0, 1, 2, 3]
 
 
 class _Field:
@@ -59,20 +61,22 @@ class _Field:
         return value
 
 
-class _Scalar(_Field):
-    """A scalar `Terms` attribute, as a Python float."""
+class _Scalar:
+    """A scalar `Terms` attribute, as a Python float: the buffer's entry `index` (scalars lead the layout, so
+    their offsets do not depend on nv). Read on every access: it is cheaper than caching."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
 
     def __get__(self, terms: Terms, owner: type | None = None) -> float:
-        value = terms.__dict__[self.name] = terms.packed[terms.layout.slices[self.name][0]].item()
-        return value
+        return terms.packed.item(self.index)
 
 
-class _Flag(_Field):
-    """A boolean `Terms` attribute (stored as 0.0 or 1.0)."""
+class _Flag(_Scalar):
+    """A boolean `Terms` attribute, stored as 0.0 or 1.0."""
 
     def __get__(self, terms: Terms, owner: type | None = None) -> bool:
-        value = terms.__dict__[self.name] = bool(terms.packed[terms.layout.slices[self.name][0]])
-        return value
+        return terms.packed.item(self.index) != 0.0
 
 
 class Terms:
@@ -96,17 +100,17 @@ class Terms:
     R = _Field()  # (3, 3) tool orientation in the world
     p = _Field()  # (3,) tool position in the world, m
     xi = _Field()  # (6,) tool twist J v
-    mu = _Scalar()  # manipulability sqrt(det(J Jᵀ))
+    mu = _Scalar(0)  # manipulability sqrt(det(J Jᵀ))
     J_mu = _Field()  # (nv,) ∂μ/∂q
     Jdot_mu = _Field()  # (nv,) d/dt ∂μ/∂q along v
-    mu_dot = _Scalar()  # μ̇ = J_μ v
-    Jdot_mu_v = _Scalar()  # J̇_μ v
+    mu_dot = _Scalar(1)  # μ̇ = J_μ v
+    Jdot_mu_v = _Scalar(2)  # J̇_μ v
     Minv = _Field()  # (nv, nv) M⁻¹
     Lambda = _Field()  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹; its pseudo-inverse when `singular`
     Lambda_inv = _Field()  # (6, 6) J M⁻¹ Jᵀ
     Jbar = _Field()  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
     Q = _Field()  # (6, nv) J M⁻¹ C − J̇
-    singular = _Flag()  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
+    singular = _Flag(3)  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
 
     def __init__(self, packed: np.ndarray, layout: TermsLayout) -> None:
         self.packed = packed
