@@ -242,11 +242,12 @@ def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
         if not s > 0.0:
             return L, False
         L[j, j] = np.sqrt(s)
+        inv = 1.0 / L[j, j]  # one division per column: divisions cost ~10× a multiply-add
         for i in range(j + 1, n):
             t = A[i, j]
             for k in range(j):
                 t -= L[i, k] * L[j, k]
-            L[i, j] = t / L[j, j]
+            L[i, j] = t * inv
     return L, True
 
 
@@ -255,17 +256,20 @@ def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
     """X with L Lᵀ X = B, by forward and back substitution (B is (n, m))."""
     n, m = B.shape
     X = B.copy()
+    inv = np.empty(n)
+    for i in range(n):
+        inv[i] = 1.0 / L[i, i]
     for c in range(m):
         for i in range(n):
             t = X[i, c]
             for k in range(i):
                 t -= L[i, k] * X[k, c]
-            X[i, c] = t / L[i, i]
+            X[i, c] = t * inv[i]
         for i in range(n - 1, -1, -1):
             t = X[i, c]
             for k in range(i + 1, n):
                 t -= L[k, i] * X[k, c]
-            X[i, c] = t / L[i, i]
+            X[i, c] = t * inv[i]
     return X
 
 
