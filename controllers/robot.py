@@ -143,10 +143,11 @@ class RobotModel:
         self._data = model.createData()  # the tick's pass
         self._data_query = model.createData()  # tool_pose and manipulability, kept apart from the tick
         self.layout = TermsLayout(self.nv)
-        self._chain = _chain_masks(model, model.frames[self._fid].parentJoint)
+        chain = _chain_masks(model, model.frames[self._fid].parentJoint)
         d, tool = self._data, self._data.oMf[self._fid]
-        # Views of the Data members the kernel reads: pinocchio updates them in place, so no getter per tick.
-        self._data_views = (d.M, d.C, d.g, d.J, d.dJ, tool.rotation, tool.translation)
+        # The kernel's inputs besides (q, v): views of the Data members it reads (pinocchio updates them in
+        # place, so no getter per tick) and the chain masks.
+        self._kernel_inputs = (d.M, d.C, d.g, d.J, d.dJ, tool.rotation, tool.translation, *chain)
 
     @classmethod
     def from_mjcf(cls, path: str | Path, tool_frame: str = "tool") -> RobotModel:
@@ -168,7 +169,7 @@ class RobotModel:
         self.pinocchio_pass(q, v)  # NaN in, NaN out: the kernel checks q and v
         layout = self.layout
         packed = np.empty(layout.size)
-        if not _task_space(packed, layout.dtype, q, v, *self._data_views, *self._chain):
+        if not _task_space(packed, layout.dtype, q, v, *self._kernel_inputs):
             raise NonFiniteState(f"non-finite state q={q}, v={v}")
         return Terms(packed, layout)
 
