@@ -132,8 +132,9 @@ class RobotModel:
     """Rigid-body model of a fixed-base, hinge-only arm with a named task frame."""
 
     def __init__(self, model: pin.Model, tool_frame: str = "tool") -> None:
-        if model.nq != model.nv:
-            raise ModelError(f"only hinge joints are supported (nq={model.nq}, nv={model.nv})")
+        if model.nq != model.nv or any(joint.nv != 1 for joint in model.joints[1:]):
+            # The kernel's Hessian formula (motion cross products of joint axes) assumes one-dof joints.
+            raise ModelError(f"only one-dof joints with nq = nv are supported (nq={model.nq}, nv={model.nv})")
         if not model.existFrame(tool_frame):
             raise ModelError(f"the model has no frame named {tool_frame!r}")
         self.model = model

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from app.sim import Sim, joint_mapping
+from app.sim import ROBOT_XML, Sim, joint_mapping
 from controllers import RobotModel, Terms
 
 from .conftest import random_states
@@ -90,6 +90,13 @@ def test_model_errors(tmp_path) -> None:
 
     with pytest.raises(ModelError, match="no MJCF"):
         RobotModel.from_mjcf(tmp_path / "missing.xml")
+    arm = tmp_path / "ball.xml"  # a ball joint: three dofs in one joint, which the kernel does not handle
+    arm.write_text('<mujoco><worldbody><body name="a"><joint name="j" type="ball"/><geom size="0.1" mass="1"/>'
+                   '<site name="tool" pos="0 0 0.2"/></body></worldbody></mujoco>')  # fmt: skip
+    with pytest.raises(ModelError, match="one-dof"):
+        RobotModel.from_mjcf(arm)
+    with pytest.raises(ModelError, match="no frame named"):
+        RobotModel(RobotModel.from_mjcf(ROBOT_XML).model, tool_frame="gripper")
 
 
 def test_barrier_rate_matches_second_difference_of_mu(robot: RobotModel) -> None:
