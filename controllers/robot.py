@@ -23,6 +23,7 @@ import pinocchio as pin
 from .jit import kernel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
+_SCALARS = ("mu", "mu_dot", "Jdot_mu_v", "singular")  # the scalar fields of Terms, first in its buffer
 
 
 class TermsLayout:
@@ -35,8 +36,7 @@ class TermsLayout:
 
     def __init__(self, nv: int) -> None:
         n = nv
-        self.dtype = np.dtype([
-            ("mu", float), ("mu_dot", float), ("Jdot_mu_v", float), ("singular", float),  # first: offsets 0–3 for any nv
+        self.dtype = np.dtype([(name, float) for name in _SCALARS] + [
             ("q", float, n), ("v", float, n), ("M", float, (n, n)), ("C", float, (n, n)), ("g", float, n),
             ("nle", float, n), ("J", float, (6, n)), ("Jdot", float, (6, n)), ("Jdot_v", float, 6),
             ("R", float, (3, 3)), ("p", float, 3), ("xi", float, 6), ("J_mu", float, n), ("Jdot_mu", float, n),
@@ -46,7 +46,6 @@ class TermsLayout:
         self.size = self.dtype.itemsize // 8
         self.slices = {name: (offset // 8, offset // 8 + max(1, math.prod(sub.shape)), sub.shape)
                        for name, (sub, offset) in self.dtype.fields.items()}  # fmt: skip
-        assert [self.slices[name][0] for name in ("mu", "mu_dot", "Jdot_mu_v", "singular")] == [0, 1, 2, 3]
 
 
 class _Field:
@@ -62,11 +61,11 @@ class _Field:
 
 
 class _Scalar:
-    """A scalar `Terms` attribute, as a Python float: the buffer's entry `index` (scalars lead the layout, so
-    their offsets do not depend on nv). Read on every access: it is cheaper than caching."""
+    """A scalar `Terms` attribute, as a Python float. The scalars lead the layout, so their offsets do not
+    depend on nv; read on every access, which is cheaper than caching."""
 
-    def __init__(self, index: int) -> None:
-        self.index = index
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.index = _SCALARS.index(name)
 
     def __get__(self, terms: Terms, owner: type | None = None) -> float:
         return terms.packed.item(self.index)
@@ -100,17 +99,17 @@ class Terms:
     R = _Field()  # (3, 3) tool orientation in the world
     p = _Field()  # (3,) tool position in the world, m
     xi = _Field()  # (6,) tool twist J v
-    mu = _Scalar(0)  # manipulability sqrt(det(J Jᵀ))
+    mu = _Scalar()  # manipulability sqrt(det(J Jᵀ))
     J_mu = _Field()  # (nv,) ∂μ/∂q
     Jdot_mu = _Field()  # (nv,) d/dt ∂μ/∂q along v
-    mu_dot = _Scalar(1)  # μ̇ = J_μ v
-    Jdot_mu_v = _Scalar(2)  # J̇_μ v
+    mu_dot = _Scalar()  # μ̇ = J_μ v
+    Jdot_mu_v = _Scalar()  # J̇_μ v
     Minv = _Field()  # (nv, nv) M⁻¹
     Lambda = _Field()  # (6, 6) task-space inertia (J M⁻¹ Jᵀ)⁻¹; its pseudo-inverse when `singular`
     Lambda_inv = _Field()  # (6, 6) J M⁻¹ Jᵀ
     Jbar = _Field()  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
     Q = _Field()  # (6, nv) J M⁻¹ C − J̇
-    singular = _Flag(3)  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
+    singular = _Flag()  # J M⁻¹ Jᵀ is numerically singular (Cholesky failed): Λ, J̄ and Q are pseudo-inverse based
 
     def __init__(self, packed: np.ndarray, layout: TermsLayout) -> None:
         self.packed = packed

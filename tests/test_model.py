@@ -147,6 +147,8 @@ def test_terms_attributes_are_views_of_one_buffer(robot: RobotModel) -> None:
     of the buffer is a separate snapshot."""
     q, v = STATES[0]
     t = robot.terms(q, v)
+    for name, (start, stop, _) in t.layout.slices.items():  # every field of the layout is an attribute
+        assert np.array_equal(np.ravel(getattr(t, name)), t.packed[start:stop])
     for name in ("M", "J", "Lambda", "J_mu", "p"):
         assert np.shares_memory(getattr(t, name), t.packed)
     copy = Terms(t.packed.copy(), t.layout)
