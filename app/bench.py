@@ -4,10 +4,10 @@ States are taken along the `paper` scenario's trajectory under the proposed cont
 the V̇ row are active on part of them. Each controller is timed on every state (`repeat` passes after one
 warm-up pass; in alternating blocks of consecutive states, so that the machine's speed drifting during
 the run affects all of them alike): model terms, QP build (task error, barrier row, QP data), QP solve
-(input check, piqp setup and solve) and the rest (torque, fallback check, diagnostics). The floor, in the same run: the pinocchio
-calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup + solve of the proposed QP
-at the same state. Closed-loop throughput: simulated seconds per wall second of a headless `run` of the
-proposed controller at 1 kHz, with and without a Rerun recording.
+(input check, piqp setup and solve) and the rest (torque, fallback check, diagnostics). The floor, in the
+same run: the pinocchio calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup +
+solve of the proposed QP at the same state. Closed-loop throughput: simulated seconds per wall second of a
+headless `run` of the proposed controller at 1 kHz, with and without a Rerun recording.
 """
 
 from __future__ import annotations

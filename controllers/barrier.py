@@ -32,7 +32,7 @@ def manipulability_row(terms: Terms, params: Params) -> BarrierRow:
 
 @kernel
 def ecbf_kernel(packed, layout, epsilon, alpha1, alpha2):  # noqa: ANN001, ANN202
-    """h and b of the row from the `Terms` record; compiled code (the proposed QP) calls it directly."""
+    """h and b of the row from the `Terms` buffer; compiled code (the proposed QP) calls it directly."""
     t = packed.view(layout)[0]
     h = t.mu - epsilon
     return h, -t.Jdot_mu_v - alpha1 * h - alpha2 * t.mu_dot

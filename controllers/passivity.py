@@ -68,7 +68,7 @@ def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
 
 @kernel
 def task_error_kernel(packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang):  # noqa: ANN001, ANN202
-    """The fields of TaskError from the `Terms` record; compiled code (the proposed QP) calls it directly."""
+    """The fields of TaskError from the `Terms` buffer; compiled code (the proposed QP) calls it directly."""
     t = packed.view(layout)[0]
     Lambda = t.Lambda
     xdot = t.xi - ref_xi

@@ -27,21 +27,21 @@ ACTIVE_MULTIPLIER = 1e-8  # a row whose multiplier exceeds this binds at the sol
 
 class Proposed(Controller):
     """The whole step is two compiled calls around one piqp solve: `_problem` (task error, ECBF row, QP
-    data) before, `_unpack` after; both read the tick's `Terms` record whole."""
+    data) before, `_unpack` after; both read the tick's `Terms` buffer whole."""
 
     name = "proposed"
 
     def __init__(self, solver: QpSolver | None = None) -> None:
         self.solver = solver or QpSolver()
 
-    def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray,
-                params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, float, np.ndarray]:  # fmt: skip
+    def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> tuple:
         """The QP as data over x = (q̈, u_r): P (13, 13), c (13,), G (m, 13), h (m,) with G x ≤ h; row 0 is the
         ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0; whether all of it is finite; V; and
         V̇ as an affine function of x, (14,): its coefficients, then its constant."""
-        p = params
-        return _problem(terms.packed, terms.layout.dtype, reference.R, reference.p, reference.xi, u_nom, p.kp_lin, p.k_R, p.kd_lin,
-                        p.kd_ang, p.w1, p.w2, p.w_q, p.K_q, p.epsilon, p.alpha1, p.alpha2, p.vdot_row_min_speed)  # fmt: skip
+        p, ref = params, reference
+        return _problem(terms.packed, terms.layout.dtype, ref.R, ref.p, ref.xi, u_nom, p.kp_lin, p.k_R,
+                        p.kd_lin, p.kd_ang, p.w1, p.w2, p.w_q, p.K_q, p.epsilon, p.alpha1, p.alpha2,
+                        p.vdot_row_min_speed)  # fmt: skip
 
     def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
         P, c, G, h, finite, V, vdot = self.problem(terms, reference, u_nom, params)
@@ -55,9 +55,9 @@ class Proposed(Controller):
 
 
 @kernel
-def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, kp, k_R, kd_lin, kd_ang, w1, w2, w_q, K_q, epsilon, alpha1, alpha2,
-             min_speed):  # noqa: ANN001, ANN202  # fmt: skip
-    """`Proposed.problem` from the `Terms` record, the reference and the parameters."""
+def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, kp, k_R, kd_lin, kd_ang, w1, w2, w_q, K_q, epsilon, alpha1,
+             alpha2, min_speed):  # noqa: ANN001, ANN202  # fmt: skip
+    """`Proposed.problem` from the `Terms` buffer, the reference and the parameters."""
     t = packed.view(layout)[0]
     xdot, _, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
         packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang

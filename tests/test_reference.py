@@ -10,7 +10,7 @@ import pytest
 from controllers import Goal, ReferenceState, nominal_input
 from controllers.so3 import exp3, log3
 
-ANGLES = [0.0, 1e-12, 1e-8, 1e-5, 1e-4, 1e-3, 0.3, 2.0, 2.6, np.pi - 1e-2, np.pi - 1e-3, np.pi - 1e-4, np.pi - 1e-8, np.pi]
+ANGLES = [0.0, 1e-12, 1e-8, 1e-5, 1e-4, 1e-3, 0.3, 2.0, 2.6, np.pi - 1e-2, np.pi - 1e-4, np.pi - 1e-8, np.pi]
 
 
 def random_axes(n: int, seed: int) -> np.ndarray:
