@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import kernel
+from .linalg import a_bt
 from .params import Params
 from .reference import ReferenceState
 from .robot import Terms
@@ -73,7 +74,7 @@ def task_error_kernel(packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_
     Lambda = t.Lambda
     xdot = t.xi - ref_xi
     p_err = t.p - ref_p
-    R_err = t.R @ ref_R.T
+    R_err = a_bt(t.R, ref_R)  # R R_rᵀ
     e = np.empty(6)
     e[:3] = kp * p_err
     e[3] = k_R * (R_err[2, 1] - R_err[1, 2])  # k_R vee(R̃ − R̃ᵀ)

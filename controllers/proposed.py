@@ -16,6 +16,7 @@ import numpy as np
 from .barrier import ecbf_kernel
 from .base import Controller, Decision, unsolved
 from .jit import kernel
+from .linalg import a_bt
 from .params import Params
 from .passivity import task_error_kernel
 from .qp import QpSolver
@@ -92,11 +93,11 @@ def _qp_data(A_qdd, A_ur, r0, v, u_nom, w1, w2, w_q, K_q, a_cbf, b_cbf, a_qdd, a
     """P, c, G, h over x = (q̈, u_r); the V̇ row (divided by ‖x̃̇‖ = speed) only when speed > 0."""
     nv = v.shape[0]
     n = nv + 6
-    A = np.empty((6, n))  # r = A x + r0
-    A[:, :nv] = A_qdd
-    A[:, nv:] = A_ur
-    P = 2.0 * w2 * (A.T @ A)
-    c = 2.0 * w2 * (A.T @ r0)
+    At = np.empty((n, 6))  # r = A x + r0; Aᵀ, so that AᵀA is a product of contiguous rows
+    At[:nv] = A_qdd.T
+    At[nv:] = A_ur.T
+    P = 2.0 * w2 * a_bt(At, At)
+    c = 2.0 * w2 * (At @ r0)
     for i in range(nv):  # w_q ‖q̈ + K_q v‖²
         P[i, i] += 2.0 * w_q
         c[i] += 2.0 * w_q * K_q * v[i]

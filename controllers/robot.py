@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from .jit import kernel
+from .linalg import a_bt, cho_solve, cholesky, spd_inverse, symmetric_from_upper
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
 _SCALARS = ("mu", "mu_dot", "Jdot_mu_v", "singular")  # the scalar fields of Terms, first in its buffer
@@ -218,77 +219,6 @@ def _mu(J: np.ndarray) -> float:
 
 
 @kernel
-def _symmetric(upper: np.ndarray) -> np.ndarray:
-    """The symmetric matrix whose upper triangle pinocchio filled (its lower triangle is not defined)."""
-    n = upper.shape[0]
-    out = np.empty((n, n))
-    for i in range(n):
-        for j in range(i, n):
-            out[i, j] = out[j, i] = upper[i, j]
-    return out
-
-
-@kernel
-def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Lower Cholesky factor of a symmetric matrix; False if it is not numerically positive definite.
-
-    Written out rather than numba's np.linalg.cholesky/solve: at 6×6 and 7×7 the LAPACK wrappers' copies
-    and checks made the whole `_task_space` kernel about twice as slow (measured 25 vs 13 µs)."""
-    n = A.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return L, False
-        L[j, j] = np.sqrt(s)
-        inv = 1.0 / L[j, j]  # one division per column: divisions cost ~10× a multiply-add
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t * inv
-    return L, True
-
-
-@kernel
-def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """X with L Lᵀ X = B, by forward and back substitution (B is (n, m))."""
-    n, m = B.shape
-    X = B.copy()
-    inv = np.empty(n)
-    for i in range(n):
-        inv[i] = 1.0 / L[i, i]
-    for c in range(m):
-        for i in range(n):
-            t = X[i, c]
-            for k in range(i):
-                t -= L[i, k] * X[k, c]
-            X[i, c] = t * inv[i]
-        for i in range(n - 1, -1, -1):
-            t = X[i, c]
-            for k in range(i + 1, n):
-                t -= L[k, i] * X[k, c]
-            X[i, c] = t * inv[i]
-    return X
-
-
-@kernel
-def _spd_inverse(A: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Inverse of a symmetric positive (semi)definite matrix, and whether it was singular (then the
-    pseudo-inverse; all NaN if A is not finite, which the QP layer's input check catches)."""
-    L, ok = _cholesky(A)
-    if ok:
-        inv = _cho_solve(L, np.eye(A.shape[0]))
-    elif np.isfinite(A).all():
-        inv = np.linalg.pinv(A)
-    else:
-        return np.full(A.shape, np.nan), True
-    return 0.5 * (inv + inv.T), not ok
-
-
-@kernel
 def _cross(a: tuple, b: tuple) -> tuple:
     """a × b of 3-vectors held as tuples (registers, not arrays: nothing is allocated)."""
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
@@ -357,22 +287,25 @@ def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
     d/dt ∂μ/∂q_k = μ̇ g_k + μ ġ_k, ġ_k = Σ Ḣ[i,k,a] W[a,i] + H[i,k,a] Ẇ[a,i], Ẇ = A⁻¹ (J̇ − Ȧ W). All zero where
     J loses rank (μ = 0)."""
     rows, n = J.shape
-    L, ok = _cholesky(J @ J.T)
+    L, ok = cholesky(a_bt(J, J))
     grad, grad_dot = np.zeros(n), np.zeros(n)
     if not ok:
         return 0.0, grad, grad_dot
     mu = 1.0
     for a in range(rows):
         mu *= L[a, a]  # det(JJᵀ) = Π L_aa²
-    W = _cho_solve(L, J)
-    JdotJT = Jdot @ J.T
-    W_dot = _cho_solve(L, Jdot - (JdotJT + JdotJT.T) @ W)
+    W = cho_solve(L, J)
+    JdotJT = a_bt(Jdot, J)
+    W_dot = cho_solve(L, Jdot - (JdotJT + JdotJT.T) @ W)
     g, g_dot = np.zeros(n), np.zeros(n)
     for i in range(n):
         for k in range(n):
+            s = s_dot = 0.0
             for a in range(rows):
-                g[k] += H[i, k, a] * W[a, i]
-                g_dot[k] += H_dot[i, k, a] * W[a, i] + H[i, k, a] * W_dot[a, i]
+                s += H[i, k, a] * W[a, i]
+                s_dot += H_dot[i, k, a] * W[a, i] + H[i, k, a] * W_dot[a, i]
+            g[k] += s
+            g_dot[k] += s_dot
     grad[:] = mu * g
     mu_dot = grad @ v
     grad_dot[:] = mu_dot * g + mu * g_dot
@@ -392,7 +325,7 @@ def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancesto
     J, Jdot, H, H_dot = _tool_derivatives(S, dS, p, v, in_chain, ancestor)
     t.q[:] = q
     t.v[:] = v
-    M = _symmetric(M_upper)
+    M = symmetric_from_upper(M_upper)
     t.M[:, :] = M
     t.C[:, :] = C  # a C-ordered copy of pinocchio's (column-major, reused) buffer
     t.g[:] = g
@@ -403,13 +336,13 @@ def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancesto
     t.R[:, :] = R
     t.p[:] = p
     t.xi[:] = J @ v
-    Minv = _spd_inverse(M)[0]
+    Minv = spd_inverse(M)[0]
     t.Minv[:, :] = Minv
-    Minv_JT = Minv @ J.T
+    Minv_JT = a_bt(Minv, J)
     Lambda_inv = J @ Minv_JT
     Lambda_inv = 0.5 * (Lambda_inv + Lambda_inv.T)
     t.Lambda_inv[:, :] = Lambda_inv
-    Lambda, singular = _spd_inverse(Lambda_inv)
+    Lambda, singular = spd_inverse(Lambda_inv)
     t.singular = 1.0 if singular else 0.0
     t.Lambda[:, :] = Lambda
     t.Jbar[:, :] = Minv_JT @ Lambda

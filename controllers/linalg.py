@@ -1,0 +1,99 @@
+"""Small dense linear algebra for the compiled kernels (matrices of 6 to 13 rows).
+
+Written out rather than numba's np.linalg and BLAS calls: at these sizes the LAPACK wrappers' copies and
+checks, and BLAS calls on transposed operands, cost more than the arithmetic (the whole model kernel ran
+about twice as fast without them). Loops run along rows, where memory is contiguous, and divide once per
+row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import kernel
+
+
+@kernel
+def symmetric_from_upper(upper: np.ndarray) -> np.ndarray:
+    """The symmetric matrix whose upper triangle pinocchio filled (its lower triangle is not defined)."""
+    n = upper.shape[0]
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            out[i, j] = out[j, i] = upper[i, j]
+    return out
+
+
+@kernel
+def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Lower Cholesky factor of a symmetric matrix; False if it is not numerically positive definite."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return L, False
+        L[j, j] = np.sqrt(s)
+        inv = 1.0 / L[j, j]  # one division per column: divisions cost ~10× a multiply-add
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t * inv
+    return L, True
+
+
+@kernel
+def cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """X with L Lᵀ X = B, by forward and back substitution (B is (n, m)), a whole row of X at a time (the
+    inner loop then runs along contiguous memory)."""
+    n, m = B.shape
+    X = B.copy()
+    for i in range(n):
+        for k in range(i):
+            a = L[i, k]
+            for c in range(m):
+                X[i, c] -= a * X[k, c]
+        inv = 1.0 / L[i, i]
+        for c in range(m):
+            X[i, c] *= inv
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            a = L[k, i]
+            for c in range(m):
+                X[i, c] -= a * X[k, c]
+        inv = 1.0 / L[i, i]
+        for c in range(m):
+            X[i, c] *= inv
+    return X
+
+
+@kernel
+def a_bt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A Bᵀ: every entry is a dot product of two contiguous rows."""
+    n, k = A.shape
+    m = B.shape[0]
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            s = 0.0
+            for c in range(k):
+                s += A[i, c] * B[j, c]
+            out[i, j] = s
+    return out
+
+
+@kernel
+def spd_inverse(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Inverse of a symmetric positive (semi)definite matrix, and whether it was singular (then the
+    pseudo-inverse; all NaN if A is not finite, which the QP layer's input check catches)."""
+    L, ok = cholesky(A)
+    if ok:
+        inv = cho_solve(L, np.eye(A.shape[0]))
+    elif np.isfinite(A).all():
+        inv = np.linalg.pinv(A)
+    else:
+        return np.full(A.shape, np.nan), True
+    return 0.5 * (inv + inv.T), not ok
