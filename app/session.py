@@ -170,12 +170,14 @@ class Session:
 
     def controller(self, name: str) -> Controller:
         """The (cached) controller instance called `name`. A new one takes one discarded step at the current
-        state, so that loading its compiled kernels does not land in the first timed tick."""
+        state (reference input and integration included), so that loading compiled kernels does not land in
+        the first timed tick."""
         if name not in self._controllers:
             controller = self._controllers[name] = make_controller(name, self.scenario.q0)
             q, v = self.sim.state()
             terms = self.robot.terms(q, v + 1e-3)  # moving, so every branch of the kernels is loaded
-            controller.step(terms, self.reference, np.zeros(6), self.params)
+            u_nom = nominal_input(self.reference, self.goal, self.params.kp_ref, self.params.kd_ref)
+            self.reference.integrate(controller.step(terms, self.reference, u_nom, self.params).u_r, self.dt)
         return self._controllers[name]
 
     def terms(self) -> Terms:
