@@ -24,6 +24,8 @@ from .reference import ReferenceState
 from .robot import Terms
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose multiplier exceeds this binds at the solution
+_GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "w_q", "K_q", "epsilon", "alpha1", "alpha2",
+          "vdot_row_min_speed")  # the Params fields `_problem` reads, in its order  # fmt: skip
 
 
 class Proposed(Controller):
@@ -34,15 +36,17 @@ class Proposed(Controller):
 
     def __init__(self, solver: QpSolver | None = None) -> None:
         self.solver = solver or QpSolver()
+        self._params: Params | None = None
+        self._gains = np.empty(len(_GAINS))
 
     def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> tuple:
         """The QP as data over x = (q̈, u_r): P (13, 13), c (13,), G (m, 13), h (m,) with G x ≤ h; row 0 is the
         ECBF, row 1 (present when ‖x̃̇‖ is not tiny) the scaled V̇ ≤ 0; whether all of it is finite; V; and
         V̇ as an affine function of x, (14,): its coefficients, then its constant."""
-        p, ref = params, reference
-        return _problem(terms.packed, terms.layout.dtype, ref.R, ref.p, ref.xi, u_nom, p.kp_lin, p.k_R,
-                        p.kd_lin, p.kd_ang, p.w1, p.w2, p.w_q, p.K_q, p.epsilon, p.alpha1, p.alpha2,
-                        p.vdot_row_min_speed)  # fmt: skip
+        if params is not self._params:  # the gains as one array, rebuilt only when the parameters change
+            self._params, self._gains = params, np.array([getattr(params, name) for name in _GAINS])
+        ref = reference
+        return _problem(terms.packed, terms.layout.dtype, ref.R, ref.p, ref.xi, u_nom, self._gains)
 
     def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
         P, c, G, h, finite, V, vdot = self.problem(terms, reference, u_nom, params)
@@ -56,9 +60,9 @@ class Proposed(Controller):
 
 
 @kernel
-def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, kp, k_R, kd_lin, kd_ang, w1, w2, w_q, K_q, epsilon, alpha1,
-             alpha2, min_speed):  # noqa: ANN001, ANN202  # fmt: skip
-    """`Proposed.problem` from the `Terms` buffer, the reference and the parameters."""
+def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains):  # noqa: ANN001, ANN202
+    """`Proposed.problem` from the `Terms` buffer, the reference and the parameters named in `_GAINS`."""
+    kp, k_R, kd_lin, kd_ang, w1, w2, w_q, K_q, epsilon, alpha1, alpha2, min_speed = gains
     t = packed.view(layout)[0]
     xdot, _, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
         packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang
