@@ -150,6 +150,7 @@ def test_qp_failure_shows_in_status_and_the_loop_continues(app) -> None:
 
 
 def test_pause_resume_reset_and_push(app) -> None:
+    wait_until(lambda: app.loop.latest.t > 0.02, what="some ticks")  # so that the reset's tick (t = 0) is new
     app.panel.pause_button.value = True
     assert app.panel.resume_button.disabled is False and app.panel.pause_button.disabled is True
     time.sleep(0.1)
@@ -158,7 +159,8 @@ def test_pause_resume_reset_and_push(app) -> None:
     assert app.loop.stats().ticks == ticks and app.loop.stats().paused
     app.panel.reset_button.value = True  # while paused: one tick shows the arm at q₀
     wait_until(lambda: app.loop.latest.t == 0.0, what="the reset while paused")
-    assert app.loop.stats().ticks == ticks + 1
+    time.sleep(0.1)
+    assert app.loop.stats().ticks == ticks + 1  # exactly one
     np.testing.assert_allclose(app.loop.latest.q, SCENARIOS["paper"].q0)
     app.panel.resume_button.value = True
     wait_until(lambda: app.loop.stats().ticks > ticks + 50, what="ticks after resume")
