@@ -89,11 +89,8 @@ def a_bt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def spd_inverse(A: np.ndarray) -> tuple[np.ndarray, bool]:
     """Inverse of a symmetric positive (semi)definite matrix, and whether it was singular (then the
     pseudo-inverse; all NaN if A is not finite, which the QP layer's input check catches)."""
-    L, ok = cholesky(A)
-    if ok:
-        inv = cho_solve(L, np.eye(A.shape[0]))
-    elif np.isfinite(A).all():
-        inv = np.linalg.pinv(A)
-    else:
+    if not np.isfinite(A).all():  # before the factorisation, which reads one triangle and lets inf through
         return np.full(A.shape, np.nan), True
+    L, ok = cholesky(A)
+    inv = cho_solve(L, np.eye(A.shape[0])) if ok else np.linalg.pinv(A)
     return 0.5 * (inv + inv.T), not ok

@@ -1,0 +1,36 @@
+"""The kernels' small dense algebra against numpy, at the sizes the controllers use."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.linalg import a_bt, cho_solve, cholesky, spd_inverse
+
+
+@pytest.mark.parametrize("n", [6, 7, 13])
+def test_cholesky_solve_and_inverse_match_numpy(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for condition in (10.0, 1e6):
+        Q = np.linalg.qr(rng.normal(size=(n, n)))[0]
+        A = Q @ np.diag(np.geomspace(1.0, condition, n)) @ Q.T
+        A = 0.5 * (A + A.T)
+        L, ok = cholesky(A)
+        assert ok and np.allclose(L, np.linalg.cholesky(A), rtol=1e-10, atol=1e-12)
+        B = rng.normal(size=(n, 7))
+        assert np.allclose(cho_solve(L, B), np.linalg.solve(A, B), rtol=1e-7, atol=1e-9)
+        inv, singular = spd_inverse(A)
+        assert not singular and np.allclose(inv @ A, np.eye(n), atol=1e-9 * condition)
+    C, D = rng.normal(size=(n, 5)), rng.normal(size=(4, 5))
+    assert np.allclose(a_bt(C, D), C @ D.T, rtol=1e-13, atol=1e-13)
+
+
+def test_spd_inverse_flags_what_it_cannot_invert() -> None:
+    """Indefinite: the pseudo-inverse, flagged. Not finite anywhere, even in the triangle the factorisation
+    does not read: all NaN, flagged (the QP layer then refuses it)."""
+    indefinite = np.diag([1.0, 2.0, 0.0, 3.0, 4.0, 5.0])
+    inv, singular = spd_inverse(indefinite)
+    assert singular and np.allclose(inv, np.linalg.pinv(indefinite))
+    for bad in (np.diag([np.inf, 2, 2, 2, 2, 2.0]), np.where(np.eye(6, k=1) > 0, np.nan, np.eye(6))):
+        inv, singular = spd_inverse(bad)
+        assert singular and np.isnan(inv).all()
