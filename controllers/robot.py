@@ -281,7 +281,7 @@ def _tool_derivatives(S, dS, p, v, in_chain, ancestor):  # noqa: ANN001, ANN202
 
 @kernel
 def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
-    """μ = sqrt(det A), A = J Jᵀ, its gradient and that gradient's rate along v (H, Ḣ as `_tool_derivatives`).
+    """μ = sqrt(det A), A = J Jᵀ, its gradient, μ̇ and the gradient's rate along v (H, Ḣ as `_tool_derivatives`).
 
     ∂μ/∂q_k = μ g_k with g_k = tr(J† ∂J/∂q_k) = Σ_{i,a} H[i,k,a] W[a,i], W = A⁻¹ J (= J†ᵀ); then
     d/dt ∂μ/∂q_k = μ̇ g_k + μ ġ_k, ġ_k = Σ Ḣ[i,k,a] W[a,i] + H[i,k,a] Ẇ[a,i], Ẇ = A⁻¹ (J̇ − Ȧ W). All zero where
@@ -290,7 +290,7 @@ def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
     L, ok = cholesky(a_bt(J, J))
     grad, grad_dot = np.zeros(n), np.zeros(n)
     if not ok:
-        return 0.0, grad, grad_dot
+        return 0.0, grad, 0.0, grad_dot
     mu = 1.0
     for a in range(rows):
         mu *= L[a, a]  # det(JJᵀ) = Π L_aa²
@@ -309,7 +309,7 @@ def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
     grad[:] = mu * g
     mu_dot = grad @ v
     grad_dot[:] = mu_dot * g + mu * g_dot
-    return mu, grad, grad_dot
+    return mu, grad, mu_dot, grad_dot
 
 
 @kernel
@@ -347,10 +347,10 @@ def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancesto
     t.Lambda[:, :] = Lambda
     t.Jbar[:, :] = Minv_JT @ Lambda
     t.Q[:, :] = J @ (Minv @ t.C) - Jdot
-    mu, J_mu, Jdot_mu = _manipulability(J, Jdot, H, H_dot, v)
+    mu, J_mu, mu_dot, Jdot_mu = _manipulability(J, Jdot, H, H_dot, v)
     t.mu = mu
     t.J_mu[:] = J_mu
     t.Jdot_mu[:] = Jdot_mu
-    t.mu_dot = J_mu @ v
+    t.mu_dot = mu_dot
     t.Jdot_mu_v = Jdot_mu @ v
     return True
