@@ -1,4 +1,5 @@
-"""Barrier constraints of the QP controllers, each a small compiled term returning its rows (G, h), G q̈ ≤ h.
+"""Barrier constraints of the QP controllers, each a small compiled term returning its rows (G, h), G q̈ ≤ h,
+over the commanded joint acceleration q̈ (τ = M q̈ + C v + g).
 
 Manipulability (paper eq. 15): h = μ − ε, ḣ = J_μ v, ḧ = J_μ q̈ + J̇_μ v. Requiring ḧ ≥ −α₁ h − α₂ ḣ gives
 
@@ -7,14 +8,30 @@ Manipulability (paper eq. 15): h = μ − ε, ḣ = J_μ v, ḧ = J_μ q̈ + J̇
 Joint ranges: the same second-order ECBF on h = q_i − (q_min + margin) and h = (q_max − margin) − q_i, whose
 Hessian in q̈ is ±e_i:  q̈_i ≥ −α₁ h − α₂ q̇_i  (lower side),  −q̈_i ≥ −α₁ h + α₂ q̇_i  (upper side).
 
-Bounded demand. An ECBF row asks for the acceleration that returns h to its exponential envelope, and a large
-disturbance (a push that sends a joint toward its range at 100 rad/s, or a start where J_μ nearly vanishes)
-makes that demand arbitrarily large, so the arm would be torn apart obeying it. Each row's demand is capped
-so that the smallest q̈ satisfying it has norm at most `max_accel` (rad/s²): b ≤ ‖a‖ max_accel. A capped row is
-reported (`capped`), and the controller counts the tick as relaxed: the barrier's invariance is not
-guaranteed on it, though the row still pushes back as hard as allowed. In ordinary motion no row is capped.
-With the caps every row alone is feasible, and the two sides of a joint never conflict (b_lo + b_hi =
-−α₁ (range − 2 margin) < 0), so the rows can only conflict with each other through J_μ (see `task_qp`).
+Joint speeds: h = ½ (v_max² − v_i²) with a first-order CBF, ḣ = −v_i q̈_i ≥ −γ h, i.e. v_i q̈_i ≤ ½ γ (v_max² − v_i²),
+one row per joint. V holds the task error and the task velocity relative to the reference only; the self-motion
+of a redundant arm, the reference's own speed and whatever a disturbance does beyond V are outside it, so
+nothing else bounds a joint's speed: a barrier bought with self-motion pumped it without bound, and a push
+beyond the motors' strength left the joints at 10² rad/s. With every |v_i| ≤ v_max the arm's kinetic energy is
+bounded by ½ v_maxᵀ M v_max. Capped like the others, a row the motors cannot meet becomes "brake this joint as
+hard as they can".
+
+The plant's acceleration, not the command's. Under an external joint torque τ_ext (a push, the mouse spring,
+a payload the model lacks) the plant accelerates at q̈ + M⁻¹ τ_ext. A row written on the commanded q̈ then
+predicts the wrong motion: a payload's weight makes the command differ from the motion by M⁻¹ τ_ext for
+good, so a joint row binds a radian away from its range and pushes back with a torque the arm feels, while a
+push drives the arm through a row that believes it is slack. Each row a·q̈ ≥ b constrains the plant's
+acceleration instead, with the observer's estimate τ̂ (`observer.py`): a·q̈ ≥ b − a·M⁻¹τ̂. Where a row is slack
+the command is untouched (the arm yields to the push); where it binds, it resists only the part of τ̂ that
+drives toward its boundary.
+
+Demands the actuators can meet. A large disturbance makes an ECBF's demand arbitrarily large (a push that
+sends a joint toward its range at 10 rad/s), and obeying it would take any torque. Each row's demand is capped
+at what `share` of the motors' torque range can deliver at this state: the largest a·q̈_plant with
+|τ_i| ≤ share·τ_max,i is Σ_i |w_i| share τ_max,i − w·(C v + g − τ̂), w = M⁻¹ a. A capped row is reported
+(`capped`) and the tick counts as relaxed: the barrier's invariance is not guaranteed on it, though the row
+still pushes back as hard as the actuators allow. Each row alone is then feasible within the motors' box;
+rows can conflict only with each other (see `task_qp`).
 """
 
 from __future__ import annotations
@@ -29,7 +46,8 @@ from .robot import Terms
 
 
 class BarrierRow(NamedTuple):
-    """a · q̈ ≥ b (b after the cap), the barrier value h = μ − ε, and whether the cap lowered b."""
+    """a · q̈ ≥ b on the commanded q̈ (b after the observer's shift and the cap), h = μ − ε, and whether the
+    cap lowered b."""
 
     a: np.ndarray  # (nv,) J_μ
     b: float
@@ -37,40 +55,68 @@ class BarrierRow(NamedTuple):
     capped: bool
 
 
-def manipulability_row(terms: Terms, params: Params) -> BarrierRow:
-    """The manipulability ECBF row at this tick."""
+def manipulability_row(terms: Terms, params: Params, tau_ext: np.ndarray | None = None,
+                       tau_max: np.ndarray | None = None) -> BarrierRow:  # fmt: skip
+    """The manipulability ECBF row at this tick, for an estimated external torque (None: zero) and motor limits
+    (None: unlimited)."""
+    nv = terms.v.shape[0]
+    tau_ext = np.zeros(nv) if tau_ext is None else np.asarray(tau_ext, dtype=float)
+    tau_max = np.full(nv, np.inf) if tau_max is None else np.asarray(tau_max, dtype=float)
     G, h_row, capped, h = manipulability_barrier(terms.packed, terms.layout.dtype, params.epsilon, params.alpha1,
-                                                 params.alpha2, params.mu_max_accel)  # fmt: skip
+                                                 params.alpha2, tau_ext, params.barrier_torque_share * tau_max)  # fmt: skip
     return BarrierRow(a=-G[0], b=-h_row[0], h=h, capped=capped)
 
 
 @kernel
-def capped_demand(norm_a, b, max_accel):  # noqa: ANN001, ANN201
-    """b, lowered to ‖a‖ max_accel if above it; and whether it was."""
-    cap = norm_a * max_accel
-    if b > cap:
-        return cap, True
-    return b, False
+def reachable(Minv, a, bias, tau_max):  # noqa: ANN001, ANN201
+    """The largest a·q̈ the plant reaches with |τ_i| ≤ τ_max,i, q̈ = M⁻¹ (τ − bias) (bias = C v + g − τ̂): inf
+    without limits."""
+    w = Minv @ a
+    top = 0.0
+    for i in range(w.shape[0]):
+        if w[i] != 0.0:
+            top += abs(w[i]) * tau_max[i]
+    return top - w @ bias
 
 
 @kernel
-def manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, max_accel):  # noqa: ANN001, ANN201
-    """The ECBF on μ as one row G q̈ ≤ h: G = −J_μ, h = −b_μ (capped); whether it was capped; and μ − ε."""
+def plant_row(t, a, b, tau_ext, tau_max):  # noqa: ANN001, ANN201
+    """a·q̈_plant ≥ b as a row on the command, G q̈ ≤ h with G = −a: b capped at what the motors reach, then
+    shifted by the estimated external torque (q̈_plant = q̈ + M⁻¹τ̂). Returns G's row, h and whether it was capped."""
+    top = reachable(t.Minv, a, t.nle - tau_ext, tau_max)
+    capped = b > top
+    if capped:
+        b = top
+    return -a, -(b - a @ (t.Minv @ tau_ext)), capped
+
+
+@kernel
+def manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, tau_ext, tau_max):  # noqa: ANN001, ANN201
+    """The ECBF on μ as one row G q̈ ≤ h (observer-shifted, capped at `tau_max`); whether it was capped; μ − ε."""
     t = packed.view(layout)[0]
     barrier = t.mu - epsilon
-    b, capped = capped_demand(np.sqrt(t.J_mu @ t.J_mu), -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot,
-                              max_accel)  # fmt: skip
+    g_row, h_row, capped = plant_row(t, t.J_mu, -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot, tau_ext, tau_max)
     G = np.empty((1, t.J_mu.shape[0]))
-    G[0] = -t.J_mu
+    G[0] = g_row
     h = np.empty(1)
-    h[0] = -b
+    h[0] = h_row
     return G, h, capped, barrier
 
 
 @kernel
-def joint_range_barrier(packed, layout, lower, upper, margin, alpha1, alpha2, max_accel):  # noqa: ANN001, ANN201
+def degenerate(packed, layout, epsilon, alpha1, tau_max):  # noqa: ANN001, ANN201
+    """Outside the safe set (μ < ε) where even from rest, with the motors' whole box against gravity, the
+    manipulability row could not demand its return (α₁ |h| out of reach): ∇μ is too small to climb (it vanishes
+    at q = 0). No barrier-based law leaves such a state (task_qp's recovery law does)."""
+    t = packed.view(layout)[0]
+    barrier = t.mu - epsilon
+    return barrier < 0.0 and -alpha1 * barrier > reachable(t.Minv, t.J_mu, t.g, tau_max)
+
+
+@kernel
+def joint_range_barrier(packed, layout, lower, upper, margin, alpha1, alpha2, tau_ext, tau_max):  # noqa: ANN001, ANN201
     """ECBF rows G q̈ ≤ h on both sides of every joint with a finite range (`lower`/`upper`, rad, ±inf for
-    none), `margin` rad inside it, demands capped at `max_accel`; and whether any was capped."""
+    none), `margin` rad inside it, observer-shifted and capped at `tau_max`; and whether any was capped."""
     t = packed.view(layout)[0]
     q, v = t.q, t.v
     nv = q.shape[0]
@@ -78,14 +124,35 @@ def joint_range_barrier(packed, layout, lower, upper, margin, alpha1, alpha2, ma
     G = np.zeros((2 * len(limited), nv))
     h = np.empty(2 * len(limited))
     any_capped = False
+    e = np.zeros(nv)
     for k, i in enumerate(limited):
-        b_lo, c_lo = capped_demand(1.0, -alpha1 * (q[i] - lower[i] - margin) - alpha2 * v[i], max_accel)
-        b_hi, c_hi = capped_demand(1.0, -alpha1 * (upper[i] - margin - q[i]) + alpha2 * v[i], max_accel)
-        G[2 * k, i] = -1.0  # q̈_i ≥ b_lo
-        h[2 * k] = -b_lo
-        G[2 * k + 1, i] = 1.0  # −q̈_i ≥ b_hi
-        h[2 * k + 1] = -b_hi
+        e[:] = 0.0
+        e[i] = 1.0  # q̈_i ≥ b_lo
+        G[2 * k], h[2 * k], c_lo = plant_row(t, e, -alpha1 * (q[i] - lower[i] - margin) - alpha2 * v[i], tau_ext,
+                                             tau_max)  # fmt: skip
+        e[i] = -1.0  # −q̈_i ≥ b_hi
+        G[2 * k + 1], h[2 * k + 1], c_hi = plant_row(t, e, -alpha1 * (upper[i] - margin - q[i]) + alpha2 * v[i],
+                                                     tau_ext, tau_max)  # fmt: skip
         any_capped = any_capped or c_lo or c_hi
+    return G, h, any_capped
+
+
+@kernel
+def joint_speed_barrier(packed, layout, max_speed, gain, tau_ext, tau_max):  # noqa: ANN001, ANN201
+    """v_i q̈_i ≤ ½ γ (v_max² − v_i²) for every joint (observer-shifted, capped at `tau_max`) as rows G q̈ ≤ h; and
+    whether any was capped."""
+    t = packed.view(layout)[0]
+    nv = t.v.shape[0]
+    G = np.zeros((nv, nv))
+    h = np.empty(nv)
+    e = np.zeros(nv)
+    any_capped = False
+    for i in range(nv):
+        v = t.v[i]
+        e[:] = 0.0
+        e[i] = -v  # −v_i q̈_i ≥ −½ γ (v_max² − v_i²)
+        G[i], h[i], capped = plant_row(t, e, -0.5 * gain * (max_speed * max_speed - v * v), tau_ext, tau_max)
+        any_capped = any_capped or capped
     return G, h, any_capped
 
 

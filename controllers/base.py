@@ -1,6 +1,7 @@
 """The controller interface: one method, `step(terms, reference, u_nom, params) -> Command`.
 
-A controller decides the joint torque τ and the input u_r fed to the reference system. Everything the
+A controller decides the joint torque τ and the input u_r fed to the reference system, given the model at
+this tick and the observer's estimate of the external joint torque (`observer.py`). Everything the
 loop, the UI and telemetry need is in the immutable `Command` it returns; they never look inside a
 controller. Subclasses implement `_control`, which returns the torque, the joint acceleration it produces
 under the model, u_r, V and V̇ and, for QP controllers, the solver outcome; `step` adds the diagnostics and
@@ -41,6 +42,8 @@ class Command(NamedTuple):
     build_time_s: float  # from the step's start to the QP solve: task error, barrier row, QP data (0 without QP)
     solve_time_s: float  # QP input check + piqp setup + solve (0 for closed-form laws)
     relaxed: bool = False  # a barrier was relaxed on this step (capped demand, dropped rows or the recovery law)
+    joints_active: bool = False  # a joint-range ECBF row binds at the solution
+    speed_active: bool = False  # a joint-speed CBF row binds at the solution
 
 
 class Decision(NamedTuple):
@@ -56,6 +59,8 @@ class Decision(NamedTuple):
     cbf_active: bool = False
     passivity_active: bool = False
     relaxed: bool = False  # see Command.relaxed
+    joints_active: bool = False
+    speed_active: bool = False
 
 
 class Controller(ABC):
@@ -63,10 +68,12 @@ class Controller(ABC):
 
     name: ClassVar[str]
 
-    def step(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Command:
-        """Decide τ and u_r at this tick. Never raises on a solver failure: it falls back (see `fallback`)."""
+    def step(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+             tau_ext: np.ndarray | None = None) -> Command:  # fmt: skip
+        """Decide τ and u_r at this tick; `tau_ext` is the estimated external joint torque (N·m, None: zero).
+        Never raises on a solver failure: it falls back (see `fallback`)."""
         start = time.perf_counter()
-        decision = self._control(terms, reference, u_nom, params)
+        decision = self._control(terms, reference, u_nom, params, _ZERO[terms.v.shape[0]] if tau_ext is None else tau_ext)
         qp = decision.qp
         use_fallback = (qp is not None and not qp.solved) or not decision.tau_finite
         if use_fallback:
@@ -77,12 +84,19 @@ class Controller(ABC):
             self.name, d.tau, d.u_r, d.qdd, use_fallback, qp.status if qp is not None else "none", d.V, d.Vdot, mu,
             mu - params.epsilon,  # h, the barrier value of barrier.py
             d.cbf_active, d.passivity_active, qp.started_at - start if qp is not None else 0.0,
-            qp.solve_time_s if qp is not None else 0.0, d.relaxed,
+            qp.solve_time_s if qp is not None else 0.0, d.relaxed, d.joints_active, d.speed_active,
         )  # fmt: skip
 
+    def reset(self) -> None:
+        """Forget any state kept from earlier ticks (the arm was reset or this controller takes over)."""
+
     @abstractmethod
-    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
-        """τ, the q̈ it produces, u_r, V and V̇, and the QP outcome if any."""
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                 tau_ext: np.ndarray) -> Decision:  # fmt: skip
+        """τ, the q̈ it produces under the model, u_r, V and V̇, and the QP outcome if any."""
+
+
+_ZERO = {n: np.zeros(n) for n in range(1, 64)}  # read-only zero external torques, by nv
 
 
 def decided(err: TaskError, tau: np.ndarray, qdd: np.ndarray, u_r: np.ndarray, qp: QpSolution | None = None,

@@ -28,7 +28,9 @@ class DampedLeastSquares(Controller):
     def __init__(self, posture: np.ndarray) -> None:
         self.posture = np.array(posture, dtype=float)
 
-    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                 tau_ext: np.ndarray) -> Decision:  # fmt: skip
+        """Closed form: the external-torque estimate is not used."""
         err = task_error(terms, reference, params)
         J, L = terms.J, terms.Lambda
         J_pinv = J.T @ np.linalg.inv(J @ J.T + params.delta * np.eye(6))

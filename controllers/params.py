@@ -27,7 +27,7 @@ class Params:
     epsilon: float = 0.03  # manipulability bound μ ≥ ε (unitless)
     w1: float = 1.0  # weight of ‖u_r − u_nom‖² (proposed)
     w2: float = 10.0  # weight of the task-force residual ‖r‖²
-    w_q: float = 1e-3  # weight of the null-space damping term ‖N_a (q̈ + M⁻¹ (C + D_null) v)‖², rad/s² (task_qp)
+    metric_armature: float = 0.01  # added to M's diagonal in the QP's acceleration metric, kg·m² (task_qp)
     kp_lin: float = 50.0  # K_p = kp_lin I₃, N/m
     k_R: float = 0.5  # rotational storage gain, N·m (small-angle stiffness 2 k_R)
     kd_lin: float = 20.0  # K_D linear, N·s/m
@@ -40,9 +40,14 @@ class Params:
     d_null: float = 1.0  # null-space joint damping, N·m·s/rad
     k_posture: float = 5.0  # damped_ls null-space posture stiffness toward q₀, N·m/rad (paper's code)
     d_fallback: float = 20.0  # fallback joint damping rate: q̈ = −d v, 1/s (needs d·dt < 2)
-    mu_max_accel: float = 1000.0  # cap on the manipulability ECBF's demand: min-norm q̈, rad/s² (barrier.py)
+    barrier_torque_share: float = 0.9  # a barrier may demand what this share of the motors' torque range delivers (barrier.py)
     joint_margin: float = 0.05  # joint-range barriers sit this far inside the MJCF ranges, rad
-    joint_max_accel: float = 200.0  # cap on a joint-range ECBF's demanded deceleration, rad/s²
+    observer_gain: float = 200.0  # K_O of the external-torque observer, 1/s (observer.py; 0: off)
+    max_joint_speed: float = 10.0  # every joint's speed limit |v_i| ≤ this, rad/s (barrier.py)
+    joint_speed_gain: float = 20.0  # its first-order CBF gain γ, 1/s
+    ref_max_speed: float = 1.5  # the reference's linear speed limit, m/s (reference.py)
+    ref_max_rate: float = 3.0  # its angular speed limit, rad/s
+    ref_speed_gain: float = 10.0  # the speed limits' CBF gain γ, 1/s
     recovery_kp: float = 25.0  # posture law out of a degenerate singularity, 1/s² (task_qp.recovery_step)
     recovery_kd: float = 10.0  # its damping, 1/s
     vdot_row_min_speed: float = 1e-9  # below this ‖x̃̇‖ the V̇ ≤ 0 row is dropped (it is 0 ≤ 0)
@@ -58,14 +63,17 @@ class Params:
                 raise ParamError(f.name, f"must be positive, got {value!r}")
             if value < 0:
                 raise ParamError(f.name, f"must be non-negative, got {value!r}")
+        if self.barrier_torque_share > 1.0:
+            raise ParamError("barrier_torque_share", f"must be at most 1, got {self.barrier_torque_share!r}")
 
     def with_(self, **changes: float) -> Params:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
 
 
-_POSITIVE = frozenset({"epsilon", "w1", "w2", "w_q", "kp_lin", "k_R", "kd_lin", "kd_ang", "delta", "mu_max_accel",
-                       "joint_max_accel"})
+_POSITIVE = frozenset({"epsilon", "w1", "w2", "kp_lin", "k_R", "kd_lin", "kd_ang", "delta",
+                       "barrier_torque_share", "max_joint_speed", "joint_speed_gain", "ref_max_speed", "ref_max_rate",
+                       "ref_speed_gain"})
 
 
 def check_controller(name: str) -> str:

@@ -104,3 +104,4 @@ def passivity_row(xdot, a_qdd, a_ur, b_vdot, min_speed):  # noqa: ANN001, ANN201
     h = np.empty(1)
     h[0] = -b_vdot / speed
     return G, h
+

@@ -124,6 +124,23 @@ class QpSolver:
             if not broken:
                 return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
 
+    def solve_soft(self, w: Whitened, penalties: np.ndarray) -> QpSolution:
+        """The same problem with each row j of penalties_j > 0 softened: G_j x ≤ h_j + s_j, s_j ≥ 0, at the cost
+        penalties_j s_j + ½ s_j² (whitened units). Exact where it can be: a row whose multiplier in the hard problem
+        is below its penalty is kept exactly, so with every row satisfiable this is the hard problem's solution.
+        Where the rows conflict it finds the least costly violation, and it is feasible whenever the hard rows
+        (penalty 0) are. `duals` are those of the original rows."""
+        start = time.perf_counter()
+        if not w.finite:
+            return self.solve_stacked(_IDENTITY[w.c.shape[0]], w.c, w.G, w.h, finite=False)._replace(started_at=start)
+        n = w.c.shape[0]
+        P, c, G, h = _softened(w.G, w.h, w.c, penalties)
+        sol = self.solve_stacked(P, c, G, h, finite=True)
+        if not sol.solved:
+            return sol._replace(started_at=start)
+        return sol._replace(x=unwhiten(w.L, sol.x[:n]), duals=sol.duals[: w.h.shape[0]], started_at=start,
+                            solve_time_s=time.perf_counter() - start)  # fmt: skip
+
     def solve_stacked(self, P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray,
                       finite: bool | None = None) -> QpSolution:  # fmt: skip
         """The same with the rows already stacked: P (n, n) symmetric, c (n,), G (m, n), h (m,). `finite` is
@@ -187,6 +204,26 @@ def whiten(A, b, G, h, always):  # noqa: ANN001, ANN201
             h_out[j] *= inv
     finite = ok and np.isfinite(Gt).all() and np.isfinite(h_out).all() and np.isfinite(c).all()
     return Whitened(L, x0, violated, violated | always, Gt.T, h_out, c[:, 0], finite)
+
+
+@kernel
+def _softened(G, h, c, penalties):  # noqa: ANN001, ANN201
+    """The whitened problem in (y, s): P = I, c = (c, penalties of the soft rows), rows G y − s ≤ h and −s ≤ 0."""
+    m, n = G.shape
+    soft = np.flatnonzero(penalties > 0.0)
+    k = soft.shape[0]
+    P = np.eye(n + k)
+    c_out = np.empty(n + k)
+    c_out[:n] = c
+    G_out = np.zeros((m + k, n + k))
+    h_out = np.zeros(m + k)
+    G_out[:m, :n] = G
+    h_out[:m] = h
+    for r, j in enumerate(soft):
+        c_out[n + r] = penalties[j]
+        G_out[j, n + r] = -1.0
+        G_out[m + r, n + r] = -1.0
+    return P, c_out, np.asfortranarray(G_out), h_out
 
 
 @kernel

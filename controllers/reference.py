@@ -1,6 +1,19 @@
 """The reference system: a double integrator on SE(3), and its PD controller toward the goal.
 
 State X_r = (R_r, p_r) with world-aligned twist ξ_r = (v_r, ω_r); input u_r = ξ̇_r (m/s², rad/s²).
+
+A speed limit on the reference's own drive. The arm follows the reference (V bounds only their difference), so
+the speed the PD gives the reference is the arm's: with the reference sliders at their ends (K_P^ref = 20,
+K_D^ref = 0.5, a damping ratio of 0.06) it swung the reference at ~4 m/s and ~14 rad/s and the joints past
+50 rad/s. The nominal input is therefore projected (`reference_input`, closed form: the two conditions act on
+separate parts of u) onto first-order CBFs that keep the linear and angular speeds below s_v and s_ω,
+h = ½ (s² − |v|²), ḣ = −v·u ≥ −γ h, i.e.
+
+    v_r · u_lin ≤ γ ½ (s_v² − |v_r|²),    ω_r · u_ang ≤ γ ½ (s_ω² − |ω_r|²),
+
+for every controller alike. The proposed QP may move u_r away from it only as V̇ ≤ 0 and its cost allow, which
+makes the reference follow the arm, whose joint speeds are bounded (barrier.py). With the defaults the limits
+do not bind toward any goal within 1 m (the PD's peak speed there is ~0.7 m/s).
 """
 
 from __future__ import annotations
@@ -12,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .jit import kernel
+from .params import Params
 from .so3 import exp3, log3
 
 
@@ -66,6 +80,29 @@ def pose_error(R: np.ndarray, p: np.ndarray, goal: Goal) -> np.ndarray:
 def nominal_input(ref: ReferenceState, goal: Goal, kp: float, kd: float) -> np.ndarray:
     """u_nom = −K_P^ref (X_r ⊖ X_goal) − K_D^ref ξ_r."""
     return _nominal_input(ref.R, ref.p, ref.xi, goal.R, goal.p, kp, kd)
+
+
+def reference_input(ref: ReferenceState, goal: Goal, params: Params) -> np.ndarray:
+    """The reference's nominal input as the loop uses it: the PD toward the goal within the speed limits."""
+    u = _nominal_input(ref.R, ref.p, ref.xi, goal.R, goal.p, params.kp_ref, params.kd_ref)
+    return _limited_input(ref.xi, u, params.ref_max_speed, params.ref_max_rate, params.ref_speed_gain)
+
+
+def limited_input(ref: ReferenceState, u: np.ndarray, max_speed: float, max_rate: float, gain: float) -> np.ndarray:
+    """u projected onto the reference's speed-limit rows (m/s, rad/s, 1/s; see the module docstring)."""
+    return _limited_input(ref.xi, u, max_speed, max_rate, gain)
+
+
+@kernel
+def _limited_input(xi, u, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
+    out = u.copy()
+    for start, limit in ((0, max_speed), (3, max_rate)):
+        w = xi[start : start + 3]
+        excess = w @ u[start : start + 3] - 0.5 * gain * (limit * limit - w @ w)
+        norm2 = w @ w
+        if excess > 0.0 and norm2 > 0.0:
+            out[start : start + 3] -= (excess / norm2) * w
+    return out
 
 
 @kernel

@@ -1,41 +1,58 @@
 """The two QP controllers (paper eqs. 11 and 13) as one least-squares problem built from terms.
 
-Decision x = q̈ (standard) or x = (q̈, u_r) (proposed). Objective, each term a block of rows of ‖A x + b‖²:
+Decision x = q̈ (standard) or x = (q̈, u_r) (proposed). Objective, two blocks of rows of ‖A x + b‖²:
 
-    w₂ rᵀ Λ⁻¹ r                            task-force residual r(q̈, u_r) (u_r = u_nom for the standard QP)
-    w₁ ‖u_r − u_nom‖²                      proposed only, m/s² and rad/s²
-    w_q ‖N_a (q̈ + M⁻¹ (C + D_null) v)‖²    null-space damping, rad/s²;  N_a = I − J̄ J
+    w₂ ‖q̈ − q̈₉(u_r)‖²_{M + I_a}     the correction to eq. 9's acceleration q̈₉(u_r) = J̄ u_r − c (u_r = u_nom: standard)
+    w₁ ‖u_r − u_nom‖²               proposed only, m/s² and rad/s²
 
-Equivalence with eq. 9. r = 0 fixes J q̈ (the task acceleration of eq. 9) and the last term fixes the rest,
-N_a q̈, at eq. 9's null-space motion (N_a M⁻¹ = M⁻¹ N with N = I − Jᵀ J̄ᵀ, so eq. 9's q̈ = M⁻¹(Jᵀ f + N τ₀ − C v)
-gives N_a q̈ = −M⁻¹N(C + D_null)v). Every term is zero at (eq. 9's q̈, u_nom) and together they determine x:
-whenever eq. 9 satisfies the rows, the QP returns exactly eq. 9 (with its null-space damping). A regulariser
-over all joints, w_q ‖q̈ + K_q v‖², instead traded against the residual and moved τ by ~9 % with every row
-slack; in torque units it left the light wrist joints nearly free.
+with c = M⁻¹ Jᵀ r₀ + N_a M⁻¹ (C + D_null) v (r₀ the task residual at q̈ = 0, u_r = 0; N_a = I − J̄ J), so that
+q̈₉ has eq. 9's task acceleration and its null-space damping.
 
-The residual's metric. r = Λ (J q̈ − a_des) is a task force; rᵀ Λ⁻¹ r = (J q̈ − a_des)ᵀ Λ (J q̈ − a_des) weighs the
-task-acceleration error by the task inertia (Gauss's principle of least constraint), which does not depend on
-the units or the point of the task coordinates. ‖r‖² in N and N·m weighs angular errors by the angular Λ,
-~4 orders of magnitude below the linear one: where a row bound, the QP then bought it with wrist accelerations
-of ~1000 rad/s² that alternated from tick to tick (V rose by 8e-4 J per step on the paper run while its model
-V̇ stayed ≤ 0); ‖Λ⁻¹ r‖² (m/s² and rad/s²) stayed smooth but made the wrist as dear as the shoulder and blew up
-under a 60 N push at the barrier. The inertia metric does neither (largest V rise per step 1.3e-8 J; recovers
-from 60 N pushes on `paper` and `reachable`).
+Equivalence with eq. 9. Both blocks vanish at (q̈₉(u_nom), u_nom): whenever eq. 9 satisfies the rows, the QP
+returns it exactly, whatever the metric. A regulariser over all joints, w_q ‖q̈ + K_q v‖², instead traded against
+the task and moved τ by ~9 % with every row slack.
 
-Rows, each a term returning (G, h) that the builder stacks (`barrier.py`):
+The metric: Gauss's least constraint, floored. Task and null-space parts are M-orthogonal,
+‖Δq̈‖²_M = ‖J Δq̈‖²_Λ + ‖N_a Δq̈‖²_M = ‖Δτ‖²_{M⁻¹}: with I_a = 0 the first block is the task residual in the task
+inertia's metric, rᵀ Λ⁻¹ r, plus the null-space motion in the joint inertia's, and a correction a row forces
+costs the same per unit of inertia in every direction. Measured, against the alternatives:
+- ‖r‖² in N and N·m weighs angular errors by the angular Λ, ~4 orders of magnitude below the linear one; where
+  a row bound, the QP bought it with wrist accelerations of ~1000 rad/s² alternating from tick to tick (V rose
+  8e-4 J per step on `paper` while its model V̇ stayed ≤ 0). ‖Λ⁻¹ r‖² (m/s², rad/s²) made the wrist as dear as
+  the shoulder and blew up under a 60 N push at the barrier.
+- The null-space part in rad/s² with weight 10⁻³ made self-motion nearly free: where the manipulability row and
+  the V̇ row bound together (w₁ = 10³ on `paper`, a push at the barrier) the QP met them with null-space
+  accelerations of 10³ rad/s², and the null-space kinetic energy, which V does not contain, went from 0.002 to
+  6 J in 40 ms before the arm blew up.
+- Pure Gauss leaves the last joint nearly free (M₇₇ ≈ 6e-4 kg·m²): with the reference dear (w₁/w₂ ≥ 10³) the
+  V̇ row was met with ±5000 rad/s² on joint 7, alternating tick to tick. I_a (`metric_armature`, 0.01 kg·m², a
+  virtual rotor inertia on every joint's diagonal) floors each joint's cost; it changes nothing where the
+  rows are slack and the shoulder's share (M₁₁ ~ 0.5) little.
 
-    manipulability ECBF                J_μ q̈ ≥ b_μ
-    joint-range ECBFs                  on joints with a finite range
-    passivity (proposed only)          V̇(q̈, u_r) ≤ 0, divided by ‖x̃̇‖ and dropped below a tiny ‖x̃̇‖
+Rows, each a term returning (G, h) that the builder stacks (`barrier.py`; q̈_plant = q̈ + M⁻¹τ̂ with τ̂ the
+observer's estimate of the external torque, demands capped at what the motors deliver):
+
+    manipulability ECBF            J_μ q̈_plant ≥ b_μ
+    joint-range ECBFs              on joints with a finite range
+    joint-speed CBFs               v_i q̈_plant,i ≤ ½ γ (v_max² − v_i²) on every joint
+    torque box (optional)          |M q̈ + C v + g| ≤ τ_max
+    passivity (proposed only)      V̇(q̈, u_r) ≤ 0 in the model, divided by ‖x̃̇‖ and dropped below a tiny ‖x̃̇‖
+
+The V̇ row stays on the model: the plant's V̇ is V̇_model + x̃̇ᵀ J̄ᵀ τ_ext, so V̇_model ≤ 0 is passivity with
+respect to the external port, V(t) − V(t₀) ≤ ∫ x̃̇ᵀ J̄ᵀ τ_ext dt, which is what the passivity ledger checks with
+the true τ_ext (not the estimate). Shifting it by the estimate would make the arm resist every push instead.
 
 Feasibility (paper Prop. 2, extended). The V̇ row is always satisfiable through u_r, whose coefficient −Λx̃̇ is
-non-zero whenever x̃̇ is. The barrier rows involve only q̈; each is feasible alone (their demands are capped)
-and the joint rows form a box, so they conflict only when J_μ asks for motion of range-blocked joints alone.
-Then (and whenever piqp reports the problem infeasible) the step is solved again without the joint-range rows,
-which MuJoCo's range limits back up physically, and counted as relaxed. Where the manipulability barrier is
-degenerate — μ < ε with a gradient too small to climb at bounded acceleration (∇μ vanishes at q = 0) — no
-barrier-based law can leave; the steps then follow a joint-space posture law toward a well-conditioned
-posture (`recovery_step`), relaxed, until μ ≥ ε, where the barrier takes over.
+non-zero whenever x̃̇ is; each barrier row alone is feasible (its demand is capped at the motors' reach). Rows
+can conflict with one another, chiefly against the torque box when a push is stronger than the motors. Then
+the step is solved once more with every row but the torque box softened (`QpSolver.solve_soft`): exact where
+the rows can all hold, otherwise the least costly violation, priced joint speeds > V̇ > μ > joint ranges
+(PENALTY_*), always feasible, and continuous in the data. Dropping rows in turn instead (as before) switched
+the active set from tick to tick under a push beyond the motors' strength and left the joints at 10² rad/s;
+the joint-speed rows went first, which is the wrong way round. Such steps count as relaxed. Where the
+manipulability barrier is degenerate — μ < ε with a gradient too small to climb at bounded torque (∇μ
+vanishes at q = 0) — no barrier-based law can leave; the steps then follow a joint-space posture law toward
+a well-conditioned posture (`recovery_step`), relaxed, until μ ≥ ε, where the barrier takes over.
 
 Sampling. The residual uses the sampled damping K_D' of `sampling.py` (equal to K_D unless the control rate is
 too low for K_D at this state), so that the QP controllers stay stable at rates where eq. 9 diverges (the
@@ -48,10 +65,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from .barrier import joint_range_barrier, manipulability_barrier, torque_box
+from .barrier import degenerate as degenerate_barrier
+from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
 from .base import Controller, Decision, inverse_dynamics, unsolved
 from .jit import kernel
-from .linalg import cholesky
+from .linalg import a_bt, cholesky
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
 from .qp import QpSolver, whiten
@@ -59,46 +77,60 @@ from .reference import Goal, ReferenceState, nominal_input
 from .robot import Terms
 from .sampling import sampled_damping
 
-_NO_LIMITS = np.zeros(0)
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
-_GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "w_q", "d_null", "epsilon", "alpha1", "alpha2",
-          "mu_max_accel", "joint_margin", "joint_max_accel", "vdot_row_min_speed")  # `_problem`'s order  # fmt: skip
+_GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
+          "joint_margin", "vdot_row_min_speed", "max_joint_speed", "joint_speed_gain")  # `_problem`'s order  # fmt: skip
+# Where the rows conflict, each may be violated at this cost per unit (of its whitened, unit-normal row) in the
+# fallback solve (`QpSolver.solve_soft`): the joint speeds dearest, then V̇ ≤ 0, the manipulability barrier and
+# last the joint ranges (MuJoCo's range limits back them physically). 0: never violated (the boxes).
+PENALTY_SPEED, PENALTY_VDOT, PENALTY_MU, PENALTY_RANGE = 1e8, 1e7, 1e6, 1e5
 
 
 class TaskQP(Controller):
-    """Shared step of `StandardQP` and `Proposed`: two compiled calls around at most two piqp solves."""
+    """Shared step of `StandardQP` and `Proposed`: two compiled calls around the solve (and its soft fallback)."""
 
     reference_input: ClassVar[bool]  # u_r is a decision variable (proposed) or fixed to u_nom (standard)
 
     def __init__(self, joint_lower: np.ndarray, joint_upper: np.ndarray, recovery_posture: np.ndarray,
-                 control_period: float, torque_limits: np.ndarray | None = None,
+                 control_period: float, actuator_limits: np.ndarray | None = None, torque_rows: bool = False,
                  solver: QpSolver | None = None) -> None:  # fmt: skip
+        nv = len(recovery_posture)
         self.solver = solver or QpSolver()
-        # |τ_i| ≤ torque_limits_i as QP rows (N·m); None: no torque rows (the paper's Assumption 1)
-        self.torque_limits = None if torque_limits is None else np.array(torque_limits, dtype=float)
+        # The motors' torque limits (N·m): the barriers' demands are capped at what they can deliver; None: unlimited.
+        self.actuator_limits = np.full(nv, np.inf) if actuator_limits is None else np.array(actuator_limits, float)
+        if torque_rows and not np.isfinite(self.actuator_limits).all():
+            raise ValueError("torque rows need finite actuator limits")
+        self.torque_rows = torque_rows  # |τ_i| ≤ actuator_limits_i as QP rows (the paper's Assumption 1 has none)
         self.control_period = float(control_period)  # s, for the sampled damping (sampling.py)
         self.lower = np.array(joint_lower, dtype=float)
         self.upper = np.array(joint_upper, dtype=float)
         self.recovery_posture = np.array(recovery_posture, dtype=float)
         self._params: Params | None = None
         self._gains = np.empty(len(_GAINS))
+        self._cap = self.actuator_limits.copy()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the arm's history: the recovery law's state."""
         self.recovering = False  # on the recovery posture law (see `recovery_step`), until μ ≥ ε
 
     def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
-                joint_rows: bool = True, mu_row: bool = True) -> tuple:  # fmt: skip
-        """The QP (`Whitened`), V, V̇ as an affine function of x ((n + 1,): coefficients, constant; over q̈ and
-        u_r for both controllers), the row layout (index of the V̇ row or −1, number of barrier rows), whether
-        any barrier demand was capped, and whether the manipulability barrier is degenerate."""
+                tau_ext: np.ndarray) -> tuple:  # fmt: skip
+        """The QP (`Whitened`), each row's violation penalty for the fallback solve, V, V̇ as an affine function of x
+        ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the row layout (index of the V̇
+        row or −1, end of the joint-range rows), whether any barrier demand was capped, and whether the
+        manipulability barrier is degenerate."""
         if params is not self._params:  # the gains as one array, rebuilt only when the parameters change
             self._params, self._gains = params, np.array([getattr(params, name) for name in _GAINS])
+            self._cap = params.barrier_torque_share * self.actuator_limits
         r = reference
-        limits = self.torque_limits
         return _problem(terms.packed, terms.layout.dtype, r.R, r.p, r.xi, u_nom, self._gains, self.lower,
-                        self.upper, self.control_period, self.reference_input, joint_rows, mu_row,
-                        _NO_LIMITS if limits is None else limits, limits is not None)  # fmt: skip
+                        self.upper, self.control_period, self.reference_input, tau_ext, self._cap,
+                        self.actuator_limits, self.torque_rows)  # fmt: skip
 
-    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
-        qp_data, V, vdot, vdot_row, capped, degenerate = self.problem(terms, reference, u_nom, params)
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                 tau_ext: np.ndarray) -> Decision:  # fmt: skip
+        qp_data, penalties, V, vdot, rows, capped, degenerate = self.problem(terms, reference, u_nom, params, tau_ext)
         # Recover from a degenerate start until μ ≥ ε (handing back earlier, where Λ is still huge along the
         # lost directions, makes eq. 9's forces explode).
         self.recovering = (self.recovering or degenerate) and terms.mu < params.epsilon
@@ -106,21 +138,18 @@ class TaskQP(Controller):
             return recovery_step(terms, reference, params, self.recovery_posture)
         relaxed = capped
         qp = self.solver.solve_least_squares(qp_data)
-        if qp.status in ("primal_infeasible", "max_iter_reached"):  # a conflict with the joint rows: drop them
-            qp_data, V, vdot, vdot_row, capped, _ = self.problem(terms, reference, u_nom, params, joint_rows=False)
-            qp = self.solver.solve_least_squares(qp_data)
+        if qp.status in ("primal_infeasible", "max_iter_reached"):
+            # The rows conflict (the motors' box cannot meet them all): the least costly violation, by priority
+            # (PENALTY_*), in one solve that is feasible whenever the torque box is (always: it bounds q̈ alone).
+            qp = self.solver.solve_soft(qp_data, penalties)
             relaxed = True
-        if self.torque_limits is not None and qp.status in ("primal_infeasible", "max_iter_reached"):
-            # Torque limits against the manipulability barrier: keep the actuators' box (and V̇ ≤ 0), drop μ's row.
-            qp_data, V, vdot, vdot_row, capped, _ = self.problem(terms, reference, u_nom, params, joint_rows=False,
-                                                                 mu_row=False)  # fmt: skip
-            qp = self.solver.solve_least_squares(qp_data)
         if not qp.solved:
             return unsolved(terms, qp)
-        qdd, u_r, tau, Vdot, tau_finite, cbf_active, passivity_active = _unpack(
-            qp.x, qp.duals, terms.packed, terms.layout.dtype, u_nom, vdot, vdot_row, ACTIVE_MULTIPLIER
+        qdd, u_r, tau, Vdot, tau_finite, cbf_active, passivity_active, joints_active, speed_active = _unpack(
+            qp.x, qp.duals, terms.packed, terms.layout.dtype, u_nom, vdot, rows, ACTIVE_MULTIPLIER
         )
-        return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active, relaxed)
+        return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active, relaxed, joints_active,
+                        speed_active)  # fmt: skip
 
 
 def recovery_step(terms: Terms, reference: ReferenceState, params: Params, posture: np.ndarray) -> Decision:
@@ -137,89 +166,103 @@ def recovery_step(terms: Terms, reference: ReferenceState, params: Params, postu
 
 
 @kernel
-def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt, reference_input, joint_rows,  # noqa: ANN001, ANN202
-             mu_row, tau_max, torque_rows):  # noqa: ANN001, ANN202
-    """`TaskQP.problem` from the `Terms` buffer, the reference and the parameters named in `_GAINS`."""
-    (kp, k_R, kd_lin, kd_ang, w1, w2, w_q, d_null, epsilon, alpha1, alpha2, mu_max_accel, joint_margin,
-     joint_max_accel, min_speed) = gains  # fmt: skip
+def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt, reference_input, tau_ext,  # noqa: ANN001, ANN202
+             tau_cap, tau_max, torque_rows):  # noqa: ANN001, ANN202
+    """`TaskQP.problem` from the `Terms` buffer, the reference, the parameters named in `_GAINS`, the estimated
+    external torque, the barriers' torque caps and the motors' limits (for the torque rows)."""
+    (kp, k_R, kd_lin, kd_ang, w1, w2, armature, d_null, epsilon, alpha1, alpha2, joint_margin, min_speed, max_speed,
+     g_speed) = gains  # fmt: skip
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     xdot, _, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
         packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang
     )
     n = nv + 6 if reference_input else nv
-    # Objective rows: residual (6), reference input (6, proposed), null-space damping (nv).
-    k = 6 + (6 if reference_input else 0) + nv
-    A = np.zeros((k, n))
-    b = np.empty(k)
-    s2, s1, sq = np.sqrt(w2), np.sqrt(w1), np.sqrt(w_q)
     K_D, _ = sampled_damping(packed, layout, kd_lin, kd_ang, dt)
     for i in range(6):  # r0 with K_D' x̃̇ in place of K_D x̃̇ (equal unless the rate is too low for K_D)
         r0[i] += K_D[i] @ xdot - (kd_lin if i < 3 else kd_ang) * xdot[i]
-    Lr, _ = cholesky(t.Lambda_inv)  # rᵀ Λ⁻¹ r = ‖Lrᵀ r‖²: the residual in the task inertia's metric
-    W = s2 * Lr.T
-    A[:6, :nv] = W @ A_qdd
-    if reference_input:
-        A[:6, nv:] = -(W @ t.Lambda)
-        b[:6] = W @ r0
-        for i in range(6):
-            A[6 + i, nv + i] = s1
-            b[6 + i] = -s1 * u_nom[i]
-    else:
-        b[:6] = W @ (r0 - t.Lambda @ u_nom)
+    # Objective rows: √w₂ Lᵀ (q̈ − J̄ u_r + c) (nv) with L Lᵀ = M + I_a, and √w₁ (u_r − u_nom) (6, proposed), where
+    # q̈₉(u_r) = J̄ u_r − c is eq. 9's acceleration: c = M⁻¹ Jᵀ r0 + N_a M⁻¹ (C + D_null) v.
     N_a = -t.Jbar @ t.J
     for i in range(nv):
         N_a[i, i] += 1.0
-    drift = t.Minv @ (t.C @ t.v + d_null * t.v)  # M⁻¹ (C + D_null) v
-    A[k - nv :, :nv] = sq * N_a
-    b[k - nv :] = sq * (N_a @ drift)
-    # Rows: the manipulability ECBF, the joint-range ECBFs, the scaled V̇ ≤ 0.
-    G_mu, h_mu, capped, barrier = manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, mu_max_accel)
-    # Degenerate: outside the safe set, and even from rest (b = α₁ |h|) the capped row could not pull back.
-    degenerate = barrier < 0.0 and -alpha1 * barrier > np.sqrt(t.J_mu @ t.J_mu) * mu_max_accel
-    if joint_rows:
-        G_q, h_q, capped_q = joint_range_barrier(packed, layout, lower, upper, joint_margin, alpha1, alpha2,
-                                                 joint_max_accel)  # fmt: skip
+    c = a_bt(t.Minv, t.J) @ r0 + N_a @ (t.Minv @ (t.C @ t.v + d_null * t.v))
+    H = t.M.copy()
+    for i in range(nv):
+        H[i, i] += armature
+    L, _ = cholesky(H)
+    W = np.sqrt(w2) * np.ascontiguousarray(L.T)
+    k = nv + (6 if reference_input else 0)
+    A = np.zeros((k, n))
+    b = np.empty(k)
+    A[:nv, :nv] = W
+    if reference_input:
+        A[:nv, nv:] = -(W @ t.Jbar)
+        b[:nv] = W @ c
+        s1 = np.sqrt(w1)
+        for i in range(6):
+            A[nv + i, nv + i] = s1
+            b[nv + i] = -s1 * u_nom[i]
     else:
-        G_q, h_q, capped_q = np.zeros((0, nv)), np.zeros(0), False
-    if not mu_row:  # relaxed: 0 ≤ 0 in its place keeps the row layout (row 0 is μ's)
-        G_mu, h_mu = np.zeros((1, nv)), np.zeros(1)
-    G_t, h_t = torque_box(packed, layout, tau_max) if torque_rows else (np.zeros((0, nv)), np.zeros(0))
-    G_v, h_v = passivity_row(xdot, a_qdd, a_ur, b_vdot, min_speed) if reference_input else (np.zeros((0, n)), np.zeros(0))
-    m_q = 1 + G_q.shape[0]
-    m_barrier = m_q + G_t.shape[0]
-    m = m_barrier + G_v.shape[0]
-    with_vdot = G_v.shape[0] > 0
+        b[:nv] = W @ (c - t.Jbar @ u_nom)
+    # Rows, in this order: the manipulability ECBF, the joint-range ECBFs, the joint-speed CBFs, the torque box and
+    # the scaled V̇ ≤ 0; each block a (G, h) term.
+    G_mu, h_mu, capped, _ = manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, tau_ext, tau_cap)
+    degenerate = degenerate_barrier(packed, layout, epsilon, alpha1, tau_cap)
+    no_q, no_u = (np.zeros((0, nv)), np.zeros(0)), (np.zeros((0, n)), np.zeros(0))
+    G_q, h_q, capped_q = joint_range_barrier(packed, layout, lower, upper, joint_margin, alpha1, alpha2, tau_ext,
+                                             tau_cap)  # fmt: skip
+    G_n, h_n, capped_n = joint_speed_barrier(packed, layout, max_speed, g_speed, tau_ext, tau_cap)
+    G_t, h_t = torque_box(packed, layout, tau_max) if torque_rows else no_q
+    G_v, h_v = passivity_row(xdot, a_qdd, a_ur, b_vdot, min_speed) if reference_input else no_u
+    blocks = ((G_mu, h_mu), (G_q, h_q), (G_n, h_n), (G_t, h_t))
+    m = G_v.shape[0]
+    for block in blocks:
+        m += block[1].shape[0]
     G = np.zeros((m, n))
     h = np.empty(m)
-    G[0, :nv] = G_mu[0]
-    h[0] = h_mu[0]
-    G[1:m_q, :nv] = G_q
-    h[1:m_q] = h_q
-    G[m_q:m_barrier, :nv] = G_t
-    h[m_q:m_barrier] = h_t
-    G[m_barrier:] = G_v
-    h[m_barrier:] = h_v
+    penalties = np.zeros(m)
+    r = 0
+    for (Gb, hb), penalty in zip(blocks, (PENALTY_MU, PENALTY_RANGE, PENALTY_SPEED, 0.0)):
+        G[r : r + hb.shape[0], :nv] = Gb
+        h[r : r + hb.shape[0]] = hb
+        penalties[r : r + hb.shape[0]] = penalty
+        r += hb.shape[0]
+    with_vdot = G_v.shape[0] > 0
+    if with_vdot:
+        G[m - 1] = G_v[0]
+        h[m - 1] = h_v[0]
+        penalties[m - 1] = PENALTY_VDOT
+    m_q = 1 + G_q.shape[0]
+    m_speed = m_q + G_n.shape[0]
     vdot = np.empty(nv + 7)  # V̇ over (q̈, u_r), then its constant
     vdot[:nv] = a_qdd
     vdot[nv : nv + 6] = a_ur
     vdot[nv + 6] = b_vdot
     always = np.zeros(m, dtype=np.bool_)  # the manipulability and V̇ rows bind together on most barrier ticks
     always[0] = True
-    always[m_barrier:] = True
-    return whiten(A, b, G, h, always), V, vdot, m - 1 if with_vdot else -1, capped or capped_q, degenerate
+    if with_vdot:
+        always[m - 1] = True
+    rows = (m - 1 if with_vdot else -1, m_q, m_speed)  # the V̇ row's index (or −1), the ends of the range and speed rows
+    return whiten(A, b, G, h, always), penalties, V, vdot, rows, capped or capped_q or capped_n, degenerate
 
 
 @kernel
-def _unpack(x, duals, packed, layout, u_nom, vdot, vdot_row, active):  # noqa: ANN001, ANN202
+def _unpack(x, duals, packed, layout, u_nom, vdot, rows, active):  # noqa: ANN001, ANN202
     """q̈, u_r (u_nom when it is not a variable), τ = M q̈ + C v + g, V̇ at the solution, whether τ is finite, and
-    whether the manipulability row and the V̇ row bind (multiplier above `active`)."""
+    whether the manipulability row, the V̇ row, any joint-range row and any joint-speed row bind (multiplier above
+    `active`)."""
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     qdd = x[:nv].copy()
     u_r = x[nv:].copy() if x.shape[0] > nv else u_nom.copy()
     tau = t.M @ qdd + t.nle
     Vdot = vdot[:nv] @ qdd + vdot[nv : nv + 6] @ u_r + vdot[nv + 6]
+    vdot_row, joints_end, speed_end = rows
+    joints = speeds = False
+    for j in range(1, joints_end):
+        joints = joints or duals[j] > active
+    for j in range(joints_end, speed_end):
+        speeds = speeds or duals[j] > active
     return (qdd, u_r, tau, Vdot, np.isfinite(tau).all(), duals[0] > active,
-            vdot_row >= 0 and duals[vdot_row] > active)  # fmt: skip
-
+            vdot_row >= 0 and duals[vdot_row] > active, joints, speeds)  # fmt: skip

@@ -20,7 +20,9 @@ from .robot import Terms
 class Unconstrained(Controller):
     name = "unconstrained"
 
-    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params) -> Decision:
+    def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                 tau_ext: np.ndarray) -> Decision:  # fmt: skip
+        """Closed form: the external-torque estimate is not used."""
         err = task_error(terms, reference, params)
         L, Jbar = terms.Lambda, terms.Jbar
         f = L @ u_nom + L @ (terms.Q @ (terms.v - Jbar @ err.xdot)) - err.e - kd_vector(params) * err.xdot

@@ -265,3 +265,55 @@ def test_params_are_validated() -> None:
         with pytest.raises(ParamError) as info:
             PARAMS.with_(**{field: value})
         assert info.value.field == field
+
+
+def test_barrier_caps_are_what_the_motor_box_reaches(robot: RobotModel) -> None:
+    """`reachable` (the cap on a row's demand) is the largest a·q̈ over the torque box, q̈ = M⁻¹(τ − bias): checked
+    against every vertex of the box (a linear function peaks at one), at random states and rows."""
+    import itertools
+
+    from controllers.barrier import reachable
+
+    rng = np.random.default_rng(21)
+    limits = np.array([39.0] * 4 + [9.0] * 3)
+    vertices = np.array(list(itertools.product((-1.0, 1.0), repeat=7))) * limits
+    for q, v in random_states(6, seed=4):
+        t = robot.terms(q, v)
+        a, bias = rng.normal(size=7), t.nle - rng.normal(0, 5, 7)
+        brute = max(a @ (t.Minv @ (tau - bias)) for tau in vertices)
+        assert reachable(t.Minv, a, bias, limits) == pytest.approx(brute, rel=1e-12)
+
+
+@pytest.mark.parametrize("q, v", NONSINGULAR[:6])
+def test_barrier_rows_hold_for_the_plant_acceleration(robot: RobotModel, q: np.ndarray, v: np.ndarray) -> None:
+    """With an estimated external torque τ̂ the QP's rows constrain the plant's acceleration q̈ + M⁻¹τ̂, not the
+    command's: the manipulability row holds for the sum; with the same τ̂ ignored it would not be the same row."""
+    rng = np.random.default_rng(int(abs(q[1]) * 1e6))
+    t, ref, u_nom = scenario_state(robot, q, v, rng)
+    params = PARAMS.with_(epsilon=min(0.03, 0.9 * t.mu))
+    tau_ext = rng.normal(0, 3, 7)
+    cmd = make_controller("proposed", Q0_PAPER).step(t, ref, u_nom, params, tau_ext)
+    assert cmd.qp_status == "solved" and not cmd.fallback
+    plant = cmd.qdd + t.Minv @ tau_ext
+    shifted, nominal = manipulability_row(t, params, tau_ext), manipulability_row(t, params)
+    assert shifted.a @ cmd.qdd - shifted.b >= -TOL and nominal.a @ plant - nominal.b >= -TOL
+    assert shifted.b == pytest.approx(nominal.b - nominal.a @ (t.Minv @ tau_ext))
+
+
+def test_soft_solve_is_exact_where_the_rows_agree_and_least_violating_where_they_do_not() -> None:
+    """`solve_soft` returns the hard QP's solution when every row can hold; two contradictory soft rows are
+    violated in proportion to their penalties while a hard row still holds."""
+    from controllers.qp import whiten
+
+    solver = QpSolver()
+    A, b = np.eye(2), np.array([-1.0, -1.0])  # min ‖x − (1, 1)‖²
+    G = np.array([[1.0, 0.0], [0.0, 1.0]])
+    w = whiten(A, b, G, np.array([0.5, 2.0]), np.zeros(2, bool))
+    hard, soft = solver.solve_least_squares(w), solver.solve_soft(w, np.array([10.0, 10.0]))
+    assert np.allclose(hard.x, [0.5, 1.0], atol=1e-7) and np.allclose(soft.x, hard.x, atol=1e-7)
+    # x₀ ≥ 1 (soft, cheap), x₀ ≤ 0 (soft, dear), x₁ ≤ 0.2 (hard): the dear row holds, the cheap one gives
+    G = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    w = whiten(A, b, G, np.array([-1.0, 0.0, 0.2]), np.zeros(3, bool))
+    assert solver.solve_least_squares(w).status == "primal_infeasible"
+    soft = solver.solve_soft(w, np.array([1.0, 1e3, 0.0]))
+    assert soft.solved and soft.x[1] <= 0.2 + 1e-7 and abs(soft.x[0]) < 1e-3

@@ -1,0 +1,108 @@
+"""The external joint torque, estimated from τ, q and v alone: the generalised-momentum residual.
+
+With p = M(q) v the plant obeys ṗ = τ + τ_ext + C(q, v)ᵀ v − g(q) (Ṁ = C + Cᵀ), so over one control period
+
+    e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1}
+
+is τ_ext over that period, up to O(dt), with no acceleration and no M⁻¹ (De Luca and Mattone 2003; Haddadin,
+De Luca and Albu-Schäffer, IEEE T-RO 2017). τ_ext here is everything the model does not explain: pushes, the
+mouse spring, a payload's weight and inertia, friction, joint-limit impacts. The classic residual low-passes it,
+r_k = r_{k−1} + K_O dt (e_k − r_{k−1}), which is first order: it lags a disturbance that changes at a constant
+rate by rate/K_O for good.
+
+Why second order. The barrier rows use the estimate to predict the plant's acceleration (barrier.py), and the
+QP's next command depends on that prediction, so the lag sits inside a loop. Where the plant is heavier than
+the model (a payload), the plant answers a command change with a fraction κ of what the model predicts, the
+loop closes at K_O κ instead of K_O, and a slowly changing disturbance leaves a standing error: with 4 kg at the
+tool the manipulability row's prediction was off by ~0.4 1/s² and μ settled 12 % below ε (an ECBF settles at
+h = −error/α₁). So the residual is filtered by a critically damped α-β filter, an estimate r with its rate ρ,
+
+    predict r⁻ = r + ρ dt;  ν = e_k − r⁻;  r = r⁻ + α ν;  ρ = ρ + (β / dt) ν,   α = 1 − λ², β = (1 − λ)², λ = 1 − K_O dt,
+
+whose two poles sit at λ (for K_O dt ≪ 1, a double pole at −K_O). It follows ramps with no standing error in
+closed loop too (two integrators), and `estimate` is its prediction for the coming period, r + ρ dt. Capped at
+K_O dt = 1 (dead-beat). K_O = 0 switches the observer off (τ̂ = 0). On hardware the rate state amplifies
+velocity noise more than the first-order residual does; in simulation the residual is exact to O(dt).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import kernel
+from .robot import Terms
+
+
+class DisturbanceFilter:
+    """The α-β filter above for one vector signal, sampled once per control period."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.reset()
+
+    def reset(self) -> None:
+        self.value = np.zeros(self.n)  # r: the filtered signal at the last sample
+        self.rate = np.zeros(self.n)  # ρ: its rate of change, per s
+        self.prediction = np.zeros(self.n)  # r + ρ dt: the estimate for the coming period
+
+    def step(self, sample: np.ndarray, dt: float, gain: float) -> np.ndarray:
+        """Take one sample (the signal over the period just ended) and return the prediction for the next one."""
+        self.value, self.rate, self.prediction = _filter_step(self.value, self.rate, sample, dt, min(gain * dt, 1.0))
+        return self.prediction
+
+
+class MomentumObserver:
+    """τ̂_ext for one arm, updated once per control tick (N·m, model joint order)."""
+
+    def __init__(self, nv: int) -> None:
+        self.nv = nv
+        self.filter = DisturbanceFilter(nv)
+        self.reset()
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """τ̂_ext for the current tick."""
+        return self.filter.prediction
+
+    def reset(self) -> None:
+        """Start again at the next update (τ̂ = 0 there): after a reset of the arm or a jump of its state."""
+        self._started = False
+        self._momentum = np.zeros(self.nv)  # p at the previous tick
+        self._drift = np.zeros(self.nv)  # Cᵀ v − g at the previous tick
+        self.filter.reset()
+
+    def update(self, terms: Terms, tau_applied: np.ndarray, dt: float, gain: float) -> np.ndarray:
+        """τ̂_ext at this tick, given the torque the motors applied since the previous update (N·m), the period
+        dt (s) and K_O (1/s)."""
+        p, drift = _momentum(terms.packed, terms.layout.dtype)
+        if not self._started:
+            self._started = True
+        else:
+            self.filter.step(_residual(p, self._momentum, self._drift, tau_applied, dt), dt, gain)
+        self._momentum, self._drift = p, drift
+        return self.filter.prediction
+
+
+@kernel
+def _momentum(packed, layout):  # noqa: ANN001, ANN202
+    """p = M v and Cᵀ v − g at the terms' state."""
+    t = packed.view(layout)[0]
+    return t.M @ t.v, t.C.T @ t.v - t.g
+
+
+@kernel
+def _residual(p, p_prev, drift_prev, tau, dt):  # noqa: ANN001, ANN202
+    """e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1}: τ_ext over the period just ended."""
+    return (p - p_prev) / dt - (tau + drift_prev)
+
+
+@kernel
+def _filter_step(value, rate, sample, dt, k):  # noqa: ANN001, ANN202
+    """One α-β step with both poles at 1 − k; returns the new value, rate and one-period prediction."""
+    lam = 1.0 - k
+    alpha, beta = 1.0 - lam * lam, k * k
+    predicted = value + rate * dt
+    innovation = sample - predicted
+    value = predicted + alpha * innovation
+    rate = rate + (beta / dt) * innovation
+    return value, rate, value + rate * dt

@@ -1,0 +1,98 @@
+"""The external-torque observer against what MuJoCo applied: a push (`xfrc_applied`), a joint torque
+(`qfrc_applied`), a payload the model lacks, nothing at all; and its filter's ramp tracking in closed form."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from app.plant import PlantOptions
+from app.scenarios import get_scenario
+from app.session import Session
+from controllers import Goal
+from controllers.observer import DisturbanceFilter
+
+
+def still_session(**kwargs) -> Session:
+    """The arm at q₀ with its goal (and reference) at the tool: it only moves when something pushes it."""
+    scenario = get_scenario("reachable")
+    session = Session(scenario, controller_name="proposed", **kwargs)
+    pose = session.robot.tool_pose(scenario.q0)
+    session.request(goal=Goal(R=pose.rotation, p=pose.translation))
+    return session
+
+
+def settle(session: Session, seconds: float) -> None:
+    for _ in range(round(seconds * session.control_rate)):
+        session.tick()
+
+
+def tool_jacobian_transpose_force(session: Session, force: np.ndarray) -> np.ndarray:
+    """Jᵀ F at the tool point from MuJoCo's own mapping (`mj_applyFT`), in the model's joint order."""
+    sim = session.sim
+    out = np.zeros(sim.model.nv)
+    mujoco.mj_applyFT(sim.model, sim.data, force, np.zeros(3), sim.tool_position(), sim.model.site_bodyid[sim._site],
+                      out)  # fmt: skip
+    return out[sim.map.dof]
+
+
+def test_estimate_of_an_undisturbed_arm_is_noise() -> None:
+    """Moving toward the paper's goal with the barrier active, nothing external acts: τ̂ stays below 0.05 N·m."""
+    session = Session(get_scenario("paper"), controller_name="proposed")
+    worst = 0.0
+    for _ in range(1500):
+        tick = session.tick()
+        worst = max(worst, float(np.abs(tick.tau_ext_estimate).max()))
+    assert worst < 0.05
+
+
+@pytest.mark.parametrize("force", [(0.0, 0.0, -40.0), (25.0, -15.0, 10.0)])
+def test_a_held_push_is_estimated_as_its_joint_torque(force: tuple[float, float, float]) -> None:
+    """A constant world-frame force on the tool point (applied by MuJoCo as `xfrc_applied`): after the filter's
+    settling time τ̂ equals MuJoCo's Jᵀ F within 2 % (+0.05 N·m) while the arm yields to it, and the tool-force
+    estimate J̄ᵀτ̂ equals F."""
+    session = still_session()
+    settle(session, 0.1)
+    F = np.array(force)
+    session.sim.set_push(F)
+    settle(session, 0.15)  # ≫ 1/K_O = 5 ms; the arm yields slowly meanwhile
+    tick = session.tick()
+    expected = tool_jacobian_transpose_force(session, F)
+    assert np.abs(tick.tau_ext_estimate - expected).max() <= 0.02 * np.abs(expected).max() + 0.05
+    assert np.linalg.norm(tick.external_force_estimate - F) <= 0.02 * np.linalg.norm(F) + 0.05
+
+
+def test_a_joint_torque_is_estimated_on_its_joint() -> None:
+    """A torque on one joint through `qfrc_applied` (the mouse spring's channel) reads on that joint alone."""
+    session = still_session()
+    settle(session, 0.1)
+    dof = session.sim.map.dof[3]
+    session.sim.data.qfrc_applied[dof] = 2.5
+    settle(session, 0.1)
+    estimate = session.tick().tau_ext_estimate
+    assert estimate[3] == pytest.approx(2.5, abs=0.02)
+    assert np.abs(np.delete(estimate, 3)).max() < 0.02
+
+
+def test_a_payload_reads_as_its_weight() -> None:
+    """A 2 kg point mass at the tool that only the plant has: once the arm has sagged to rest, τ̂ is its weight,
+    −Jᵀ (0, 0, m g), with J the tool point's Jacobian, within 0.5 %."""
+    session = still_session(plant=PlantOptions(payload_kg=2.0))
+    settle(session, 4.0)
+    tick = session.tick()
+    assert np.abs(tick.v).max() < 0.05
+    weight = tool_jacobian_transpose_force(session, np.array([0.0, 0.0, -2.0 * 9.81]))
+    assert np.abs(tick.tau_ext_estimate - weight).max() <= 0.005 * np.abs(weight).max()
+
+
+def test_filter_tracks_a_ramp_without_standing_error_and_is_off_at_zero_gain() -> None:
+    """The α-β filter's prediction for the next period equals a ramp's next value once settled (a first-order
+    low-pass would lag it by rate/K_O for good); with K_O = 0 it reads zero."""
+    dt, gain, rate = 1e-3, 200.0, 50.0  # N·m/s
+    f = DisturbanceFilter(1)
+    for k in range(400):
+        prediction = f.step(np.array([rate * k * dt]), dt, gain)
+    assert prediction[0] == pytest.approx(rate * 400 * dt, abs=1e-6)
+    off = DisturbanceFilter(1)
+    assert off.step(np.array([3.0]), dt, 0.0)[0] == 0.0
