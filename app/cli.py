@@ -57,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--push", nargs="+", type=_finite, action="append", metavar="T FX FY FZ [DURATION]",
                      help="a world-frame force (N) on the tool from simulated time T (s) for DURATION s "
                           "(default 0.2); repeatable")  # fmt: skip
+    run.add_argument("--drag", nargs="+", type=_finite, action="append", metavar="T DX DY DZ [MAX_N [RAMP HOLD]]",
+                     help="the mouse spring on the last link: grabbed at the tool at simulated time T (s), its target "
+                          "moved by (DX, DY, DZ) m over RAMP s (default 0.3), held HOLD s (default 1), force capped "
+                          "at MAX_N (default 150); repeatable")  # fmt: skip
     run.add_argument("--record", type=Path, metavar="FILE.rrd", help="write a Rerun recording")
     run.add_argument("--summary", type=Path, metavar="FILE.json", help="write the run summary as JSON")
     run.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -96,6 +100,8 @@ def _add_param_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epsilon", type=_finite, default=defaults.epsilon, help="manipulability bound ε")
     parser.add_argument("--w1", type=_finite, default=defaults.w1, help="weight of ‖u_r − u_nom‖²")
     parser.add_argument("--w2", type=_finite, default=defaults.w2, help="weight of the task residual ‖r‖²")
+    parser.add_argument("--kp-ref", type=_finite, default=defaults.kp_ref, help="reference PD stiffness K_P^ref, 1/s²")
+    parser.add_argument("--kd-ref", type=_finite, default=defaults.kd_ref, help="reference PD damping K_D^ref, 1/s")
 
 
 def _add_plant_options(parser: argparse.ArgumentParser) -> None:
@@ -122,16 +128,28 @@ def _pushes(args: argparse.Namespace) -> tuple[Push, ...]:
     return tuple(pushes)
 
 
+def _drags(args: argparse.Namespace) -> tuple:
+    from .experiment import Drag
+
+    drags = []
+    for values in args.drag or ():
+        if len(values) not in (4, 5, 7):
+            raise fail("--drag", f"expects T DX DY DZ [MAX_N [RAMP HOLD]], got {len(values)} numbers")
+        drags.append(Drag(values[0], tuple(values[1:4]), *values[4:]))
+    return tuple(drags)
+
+
 def run_spec(args: argparse.Namespace) -> RunSpec:
     """The RunSpec that `run`'s options describe; UsageError naming the option if one is invalid."""
     from .runspec import RunSpec, SpecError
 
     try:
         return RunSpec(controller=args.controller, scenario=args.scenario, goal_position=args.goal,
-                       goal_rpy=args.goal_rpy, epsilon=args.epsilon, w1=args.w1, w2=args.w2,
-                       duration=args.duration, control_rate=args.control_rate, sim_dt=args.sim_dt,
-                       pushes=_pushes(args), payload_kg=args.payload, joint_damping=args.joint_damping,
-                       joint_friction=args.joint_friction, torque_limits=args.torque_limits,
+                       goal_rpy=args.goal_rpy, epsilon=args.epsilon, w1=args.w1, w2=args.w2, kp_ref=args.kp_ref,
+                       kd_ref=args.kd_ref, duration=args.duration, control_rate=args.control_rate,
+                       sim_dt=args.sim_dt, pushes=_pushes(args), drags=_drags(args), payload_kg=args.payload,
+                       joint_damping=args.joint_damping, joint_friction=args.joint_friction,
+                       torque_limits=args.torque_limits,
                        qp_torque_limits=args.qp_torque_limits)  # fmt: skip
     except SpecError as err:
         raise fail(err.option, str(err)) from None
@@ -209,10 +227,16 @@ def format_summary(s: dict) -> str:
         f"  passivity ledger: max L {num(s['max_passivity_margin'])} J ({num(s['max_passivity_margin_rel'])} of the "
         f"energy in play), max |S| {num(s['max_abs_supplied_energy'])} J",
         f"  plant: {PlantOptions(**s['plant']).describe()}; torque saturated on {s['saturated_steps']} steps",
+        f"  max joint speed {num(s['max_joint_speed'], '.3g')} rad/s, max kinetic energy {num(s['max_kinetic_energy'], '.3g')} J; "
+        f"external-force estimate error {num(s['max_external_force_estimate_error'], '.3g')} N",
+        f"  μ ≥ 0.98 ε from {num(s['mu_settled_after_s'], '.3g')} s on ({num(s['mu_recovery_s'], '.3g')} s after the last "
+        f"disturbance); min μ while pushed or dragged {num(s['min_mu_disturbed'])}",
         f"  goal error {num(s['final_goal_position_error_m'])} m, reference error "
         f"{num(s['final_reference_position_error_m'])} m",
         f"  step time: median {num(t['median'], '.0f')} µs, p99 {num(t['p99'], '.0f')} µs, max {num(t['max'], '.0f')} µs",
         *pushes,
+        *[f"  drag by {d['offset_m']} m at {d['t_s']:g} s (≤ {d['max_force_n']:g} N, {d['ramp_s']:g} s + {d['hold_s']:g} s)"
+          + ("" if d["started_at_s"] is not None else " (not reached)") for d in s.get("drags", ())],
     ])  # fmt: skip
 
 

@@ -12,7 +12,8 @@ also holds the body at the orientation it had when grabbed:
 
     τ = −k_r I (log(R R_grabᵀ)) − √k_r I ω,   k_r = `vis.map.stiffnessrot`, I = 1 / `body_invweight0[body, 1]`.
 
-The force is capped at `MAX_FORCE_N` (the torque at `MAX_TORQUE_NM`) and applied at the grab point with
+The force is capped at the spring's `max_force` (at most `MAX_FORCE_N` from the page; the torque at
+`MAX_TORQUE_NM`) and applied at the grab point with
 `mujoco.mj_applyFT` into `qfrc_applied`. No viser here: the page side is in `interaction_ui.py`.
 """
 
@@ -38,6 +39,7 @@ class Spring:
     local_point: np.ndarray  # (3,) grab point in the body's frame, m
     target: np.ndarray  # (3,) cursor in the world, m
     rotational: bool = False  # also hold the body's orientation (shift)
+    max_force: float = MAX_FORCE_N  # cap on the spring's force, N
 
 
 class SpringWrench(NamedTuple):
@@ -78,8 +80,8 @@ class ActiveDrag:
         velocity, omega = self._jacp @ data.qvel, self._jacr @ data.qvel
         force = -self.k * self.mass * (point - s.target) - math.sqrt(self.k) * self.mass * velocity
         uncapped = float(np.linalg.norm(force))
-        if uncapped > MAX_FORCE_N:
-            force *= MAX_FORCE_N / uncapped
+        if uncapped > s.max_force:
+            force *= s.max_force / uncapped
         torque = np.zeros(3)
         if self.R_grab is None:
             self.R_grab = R.copy()

@@ -9,11 +9,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .drag import MAX_FORCE_N, Spring
 from .ledger import ENERGY_FLOOR_J
-from .session import Session, Tick
+from .session import RELEASE, Session, Tick
 
 VDOT_TOLERANCE = 1e-6  # V̇ above this counts as a passivity violation, W
 MU_TOLERANCE = 1e-6  # μ below ε by more than this counts (the CBF holds μ at ε up to solver round-off)
+MU_RECOVERED = 0.98  # μ ≥ this · ε counts as holding the barrier again after a disturbance
 
 
 @dataclass(frozen=True)
@@ -27,6 +29,27 @@ class Push:
 
     def to_dict(self) -> dict:
         return {"t_s": self.t, "force_n": list(self.force), "duration_s": self.duration}
+
+
+@dataclass(frozen=True)
+class Drag:
+    """A scripted mouse-spring pull on the last link (the page's Ctrl-drag, as a script): grabbed at the tool
+    point at simulated time `t` (s), its target moved by `offset` (m, world frame) over `ramp` s, held there for
+    `hold` s, then let go. The spring is MuJoCo's (`app/drag.py`), its force capped at `max_force` N."""
+
+    t: float
+    offset: tuple[float, float, float]
+    max_force: float = MAX_FORCE_N
+    ramp: float = 0.3
+    hold: float = 1.0
+
+    @property
+    def end(self) -> float:
+        return self.t + self.ramp + self.hold
+
+    def to_dict(self) -> dict:
+        return {"t_s": self.t, "offset_m": list(self.offset), "max_force_n": self.max_force, "ramp_s": self.ramp,
+                "hold_s": self.hold}  # fmt: skip
 
 
 @dataclass
@@ -51,7 +74,11 @@ class RunStats:
     max_passivity_margin: float = -math.inf  # max L, J (passivity ledger)
     max_abs_supplied_energy: float = 0.0  # max |S|, J
     supplied_energy_last: float = 0.0
+    max_joint_speed: float = 0.0  # max_i |v_i|, rad/s
+    max_kinetic_energy: float = 0.0  # ½ vᵀ M v, J
+    max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
     step_times_s: list[float] = field(default_factory=list)
+    mus: list[float] = field(default_factory=list)  # μ per tick, for the recovery figures
 
     def add(self, tick: Tick, epsilon: float) -> None:
         c = tick.command
@@ -78,7 +105,27 @@ class RunStats:
             self.max_passivity_margin = tick.passivity_margin
         self.max_abs_supplied_energy = max(self.max_abs_supplied_energy, abs(tick.supplied_energy))
         self.supplied_energy_last = tick.supplied_energy
+        v = tick.v
+        self.max_joint_speed = max(self.max_joint_speed, float(np.abs(v).max()))
+        self.max_kinetic_energy = max(self.max_kinetic_energy, 0.5 * float(v @ (tick.terms.M @ v)))
+        self.max_force_error = max(self.max_force_error, tick.external_force_estimate_error)
         self.step_times_s.append(tick.step_time_s)
+        self.mus.append(c.mu)
+
+    def recovery(self, dt: float, epsilon: float, windows: Sequence[tuple[float, float]]) -> dict:
+        """μ after disturbances: `mu_settled_after_s`, the earliest time from which μ ≥ MU_RECOVERED ε on every
+        later step (the run's end if the last step is below); `mu_recovery_s`, how long after the last
+        disturbance ended that was (0 without one; a payload is a disturbance from t = 0 that never ends, so
+        its window ends at 0); `min_mu_disturbed`, the least μ while a push or drag acted (None without)."""
+        mu = np.asarray(self.mus)
+        below = np.flatnonzero(mu < MU_RECOVERED * epsilon)
+        settled = 0.0 if below.size == 0 else (below[-1] + 1) * dt
+        last_end = max((end for _, end in windows), default=None)
+        during = [mu[int(round(a / dt)) : int(round(b / dt))] for a, b in windows if b > a]
+        during = [d for d in during if d.size]
+        return {"mu_settled_after_s": settled,
+                "mu_recovery_s": 0.0 if last_end is None else max(0.0, settled - last_end),
+                "min_mu_disturbed": float(min(d.min() for d in during)) if during else None}  # fmt: skip
 
     @property
     def max_passivity_margin_rel(self) -> float:
@@ -117,6 +164,9 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
         "max_passivity_margin_rel": stats.max_passivity_margin_rel,
         "max_abs_supplied_energy": stats.max_abs_supplied_energy,
         "supplied_energy_end": stats.supplied_energy_last,
+        "max_joint_speed": stats.max_joint_speed,
+        "max_kinetic_energy": stats.max_kinetic_energy,
+        "max_external_force_estimate_error": stats.max_force_error,
         "plant": session.sim.plant.as_dict(),
         "qp_torque_limits": session.qp_torque_limits,
         "final_goal_position_error_m": float(np.linalg.norm(tool_p - session.goal.p)),
@@ -145,27 +195,41 @@ def _json_safe(value):
 
 
 def run(session: Session, duration_s: float, on_tick: Callable[[Tick], None] | None = None,
-        on_progress: Callable[[float, float], None] | None = None, pushes: Sequence[Push] = ()) -> dict:  # fmt: skip
+        on_progress: Callable[[float, float], None] | None = None, pushes: Sequence[Push] = (),
+        drags: Sequence[Drag] = ()) -> dict:  # fmt: skip
     """Run the session for `duration_s` of simulated time (or until it diverges) and summarise it.
 
     `on_tick` sees every tick (telemetry); `on_progress(simulated_s, wall_s)` is called about once a second.
     `pushes` are handed to the session (`Session.request(push=...)`) just before the tick they start on; a push
-    that starts while another still acts replaces it. The summary lists them under `pushes`, each with the
-    simulated time it actually started (`started_at_s`, null if the run ended first).
+    that starts while another still acts replaces it. `drags` grab the tool point on the tick that starts within
+    half a control period of their `t` and move the spring's target each tick. The summary lists both (`pushes`,
+    `drags`), each with the simulated time it actually started (`started_at_s`, null if the run ended first),
+    and the recovery figures of `RunStats.recovery` over their windows (and the payload's, from t = 0).
     """
     stats = RunStats()
     n_steps = max(1, round(duration_s * session.control_rate))
     schedule = sorted(pushes, key=lambda p: p.t)
     started: list[float | None] = [None] * len(schedule)
-    next_push, half_tick = 0, 0.5 / session.control_rate
+    pulls = sorted(drags, key=lambda d: d.t)
+    pulled: list[float | None] = [None] * len(pulls)
+    grab: tuple[int, Drag, int, np.ndarray, np.ndarray] | None = None  # (grab id, drag, body, local point, point)
+    next_push = next_drag = 0
+    half_tick = 0.5 / session.control_rate
     start = last_report = time.perf_counter()
     diverged_at = divergence = None
     for _ in range(n_steps):
-        while next_push < len(schedule) and schedule[next_push].t <= session.time + half_tick:
+        now_s = session.time
+        while next_push < len(schedule) and schedule[next_push].t <= now_s + half_tick:
             push = schedule[next_push]
             session.request(push=np.array(push.force, dtype=float), push_duration=push.duration)
-            started[next_push] = session.time
+            started[next_push] = now_s
             next_push += 1
+        if grab is None and next_drag < len(pulls) and pulls[next_drag].t <= now_s + half_tick:
+            grab = (next_drag + 1, pulls[next_drag], *session.sim.tool_grab())
+            pulled[next_drag] = now_s
+            next_drag += 1
+        if grab is not None:
+            grab = _pull(session, grab, pulled[next_drag - 1], now_s)
         tick = session.tick()
         stats.add(tick, session.params.epsilon)
         if on_tick is not None:
@@ -179,4 +243,23 @@ def run(session: Session, duration_s: float, on_tick: Callable[[Tick], None] | N
             last_report = now
     summary = summarize(session, stats, diverged_at, time.perf_counter() - start, divergence)
     summary["pushes"] = [push.to_dict() | {"started_at_s": t} for push, t in zip(schedule, started)]
+    summary["drags"] = [drag.to_dict() | {"started_at_s": t} for drag, t in zip(pulls, pulled)]
+    windows = [(t, t + p.duration) for p, t in zip(schedule, started) if t is not None]
+    windows += [(t, t + d.ramp + d.hold) for d, t in zip(pulls, pulled) if t is not None]
+    if session.sim.plant.payload_kg > 0:
+        windows.append((0.0, 0.0))
+    summary.update(_json_safe(stats.recovery(session.dt, session.params.epsilon, windows)))
     return summary
+
+
+def _pull(session: Session, grab: tuple, started_at: float, now_s: float) -> tuple | None:
+    """Move a scripted drag's spring target for the tick starting at `now_s` (or let go at its end); the grab for
+    the next tick, None once released."""
+    grab_id, drag, body, local, point = grab
+    elapsed = now_s - started_at
+    if elapsed >= drag.ramp + drag.hold:
+        session.request(drag=RELEASE)
+        return None
+    target = point + min(1.0, elapsed / drag.ramp) * np.asarray(drag.offset, dtype=float)
+    session.request(drag=Spring(grab_id, body, local, target, max_force=drag.max_force))
+    return grab

@@ -20,10 +20,10 @@ from typing import Any
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError, Params
 
-from .experiment import Push
+from .experiment import Drag, Push
 from .plant import PlantError, PlantOptions
 from .scenarios import SCENARIOS, get_scenario
-from .session import Session, Tick, check_push, plant_substeps
+from .session import MAX_PUSH_DURATION, MAX_PUSH_FORCE, Session, Tick, check_push, plant_substeps
 
 Vec3 = tuple[float, float, float]
 _PARAMS = Params()
@@ -50,10 +50,13 @@ class RunSpec:
     epsilon: float = _PARAMS.epsilon
     w1: float = _PARAMS.w1
     w2: float = _PARAMS.w2
+    kp_ref: float = _PARAMS.kp_ref
+    kd_ref: float = _PARAMS.kd_ref
     duration: float = 10.0
     control_rate: float = 1000.0
     sim_dt: float = 0.001
     pushes: tuple[Push, ...] = ()
+    drags: tuple[Drag, ...] = ()
     payload_kg: float = 0.0  # the plant's model error (app/plant.py); the controller's model never changes
     joint_damping: float = 0.0
     joint_friction: float = 0.0
@@ -69,12 +72,12 @@ class RunSpec:
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, _vec3(value, option))
-        for name in ("epsilon", "w1", "w2", "duration", "control_rate", "sim_dt"):
+        for name in ("epsilon", "w1", "w2", "kp_ref", "kd_ref", "duration", "control_rate", "sim_dt"):
             object.__setattr__(self, name, float(getattr(self, name)))
         try:
             self.params()
         except ParamError as err:
-            raise SpecError(f"--{err.field}", str(err)) from None
+            raise SpecError(_option(err.field), str(err)) from None
         for name in ("duration", "control_rate", "sim_dt"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -88,6 +91,11 @@ class RunSpec:
             if b.t < a.t + a.duration:
                 raise SpecError("--push", f"the push at {b.t} s starts before the one at {a.t} s ends")
         object.__setattr__(self, "pushes", pushes)
+        drags = tuple(_drag(d, self.duration) for d in self.drags)
+        for a, b in zip(drags, drags[1:]):
+            if b.t < a.end:
+                raise SpecError("--drag", f"the drag at {b.t} s starts before the one at {a.t} s lets go")
+        object.__setattr__(self, "drags", drags)
         try:
             self.plant()
         except PlantError as err:
@@ -98,7 +106,7 @@ class RunSpec:
                             joint_friction=self.joint_friction, torque_limits=self.torque_limits)  # fmt: skip
 
     def params(self) -> Params:
-        return Params(epsilon=self.epsilon, w1=self.w1, w2=self.w2)
+        return Params(epsilon=self.epsilon, w1=self.w1, w2=self.w2, kp_ref=self.kp_ref, kd_ref=self.kd_ref)
 
     def goal(self) -> Goal:
         scenario = get_scenario(self.scenario)
@@ -118,12 +126,15 @@ class RunSpec:
         for name in ("goal_position", "goal_rpy"):
             out[name] = None if out[name] is None else list(out[name])
         out["pushes"] = [{"t": p.t, "force": list(p.force), "duration": p.duration} for p in self.pushes]
+        out["drags"] = [dataclasses.asdict(d) | {"offset": list(d.offset)} for d in self.drags]
         return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunSpec:
         pushes = tuple(Push(p["t"], tuple(p["force"]), p["duration"]) for p in data.get("pushes", ()))
-        return cls(**{k: v for k, v in data.items() if k != "pushes"}, pushes=pushes)
+        drags = tuple(Drag(**(d | {"offset": tuple(d["offset"])})) for d in data.get("drags") or ())
+        rest = {k: v for k, v in data.items() if k not in ("pushes", "drags")}
+        return cls(**rest, pushes=pushes, drags=drags)
 
     def key(self) -> str:
         """A stable 16-hex-digit hash of the fields that differ from their defaults."""
@@ -139,10 +150,12 @@ class RunSpec:
             args += ["--goal", *map(repr, self.goal_position)]
         if self.goal_rpy is not None:
             args += ["--goal-rpy", *map(repr, self.goal_rpy)]
-        for name in ("epsilon", "w1", "w2", "duration", "control_rate", "sim_dt"):
+        for name in ("epsilon", "w1", "w2", "kp_ref", "kd_ref", "duration", "control_rate", "sim_dt"):
             args += [_option(name), repr(getattr(self, name))]
         for p in self.pushes:
             args += ["--push", *map(repr, (p.t, *p.force, p.duration))]
+        for d in self.drags:
+            args += ["--drag", *map(repr, (d.t, *d.offset, d.max_force, d.ramp, d.hold))]
         for name, option in (("payload_kg", "--payload"), ("joint_damping", "--joint-damping"),
                              ("joint_friction", "--joint-friction")):  # fmt: skip
             if getattr(self, name):
@@ -165,7 +178,8 @@ def execute(spec: RunSpec, *, session: Session | None = None, on_tick: Callable[
     from . import experiment
 
     session = spec.session() if session is None else session
-    summary = experiment.run(session, spec.duration, on_tick=on_tick, on_progress=on_progress, pushes=spec.pushes)
+    summary = experiment.run(session, spec.duration, on_tick=on_tick, on_progress=on_progress, pushes=spec.pushes,
+                             drags=spec.drags)  # fmt: skip
     summary["run_key"] = spec.key()
     return summary
 
@@ -182,6 +196,24 @@ def _vec3(value: Any, option: str) -> Vec3:
     if len(out) != 3 or not all(math.isfinite(x) for x in out):
         raise SpecError(option, f"expects 3 finite numbers, got {value!r}")
     return out  # type: ignore[return-value]
+
+
+MAX_DRAG_OFFSET_M = 2.0  # a scripted drag's target moves at most this far, m
+
+
+def _drag(d: Drag, run_duration: float) -> Drag:
+    t, offset = float(d.t), _vec3(d.offset, "--drag")
+    max_force, ramp, hold = float(d.max_force), float(d.ramp), float(d.hold)
+    if not (math.isfinite(t) and 0 <= t < run_duration):
+        raise SpecError("--drag", f"start time must be in [0, {run_duration:g}) s (the run), got {d.t}")
+    if not math.hypot(*offset) <= MAX_DRAG_OFFSET_M:
+        raise SpecError("--drag", f"the target may move at most {MAX_DRAG_OFFSET_M:g} m, got {math.hypot(*offset):.4g} m")
+    if not (math.isfinite(max_force) and 0 < max_force <= MAX_PUSH_FORCE):
+        raise SpecError("--drag", f"the force cap must be in (0, {MAX_PUSH_FORCE:g}] N, got {d.max_force}")
+    for name, value in (("ramp", ramp), ("hold", hold)):
+        if not (math.isfinite(value) and 0 < value <= MAX_PUSH_DURATION):
+            raise SpecError("--drag", f"{name} must be in (0, {MAX_PUSH_DURATION:g}] s, got {value}")
+    return Drag(t, offset, max_force, ramp, hold)
 
 
 def _push(p: Push, run_duration: float) -> Push:

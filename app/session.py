@@ -20,15 +20,17 @@ import numpy as np
 from controllers import (
     Command,
     Goal,
+    MomentumObserver,
     Params,
     ReferenceState,
     RobotModel,
     Terms,
     check_controller,
     make_controller,
-    nominal_input,
+    reference_input,
 )  # fmt: skip
 from controllers.base import Controller
+from controllers.observer import DisturbanceFilter
 from controllers.sampling import sampling_margin
 
 from .drag import Spring
@@ -83,6 +85,23 @@ class Tick(NamedTuple):
     supplied_energy: float = 0.0  # passivity ledger at the tick's start: S, J
     passivity_margin: float = 0.0  # L = V − V(t₀) − S, J
     saturated: bool = False  # a plant torque limit clipped τ during the tick
+    tau_ext_estimate: np.ndarray | None = None  # (nv,) the observer's τ̂_ext at the tick's start, N·m (controllers/observer.py)
+    tau_ext_ideal: np.ndarray | None = None  # (nv,) what an ideal observer would read: the plant's true unmodelled torque
+    # (M q̈ + C v + g − τ over the past ticks, from the plant's own motion) through the observer's own filter
+
+    @property
+    def external_force_estimate(self) -> np.ndarray:
+        """The estimated external force at the tool, J̄ᵀτ̂ (linear part, world frame, N): for τ_ext = Jᵀ F, exactly F."""
+        if self.tau_ext_estimate is None:
+            return np.zeros(3)
+        return self.terms.Jbar[:, :3].T @ self.tau_ext_estimate
+
+    @property
+    def external_force_estimate_error(self) -> float:
+        """‖J̄ᵀ(τ̂ − τ̄)‖ (linear part, N) with τ̄ = `tau_ext_ideal`: the estimate's error beyond its designed lag."""
+        if self.tau_ext_estimate is None or self.tau_ext_ideal is None:
+            return 0.0
+        return float(np.linalg.norm(self.terms.Jbar[:, :3].T @ (self.tau_ext_estimate - self.tau_ext_ideal)))
 
     @property
     def q(self) -> np.ndarray:
@@ -147,6 +166,8 @@ class Session:
         self.robot = RobotModel.from_mjcf(ROBOT_XML)
         self.sim = Sim(self.robot.joint_names, timestep=self.dt / self.substeps, plant=self.plant)
         self.ledger = PassivityLedger()
+        self.observer = MomentumObserver(self.robot.nv)
+        self._ideal = DisturbanceFilter(self.robot.nv)  # the observer's filter fed with the plant's true τ_ext
         self._next_plant: PlantOptions | None = None
         self._dead_grab = -1  # a grab that a reset ended: its later target updates are ignored
         if self.goal is None:
@@ -204,6 +225,7 @@ class Session:
         if r.controller is not None:
             if r.controller != self.controller_name:
                 self.ledger.restart()
+                self.controller(r.controller).reset()  # it takes over from here: nothing of its past applies
             self.controller_name = r.controller
         if r.params is not None:
             self.params = r.params
@@ -239,6 +261,10 @@ class Session:
             self.sim.set_plant(self.plant)
         self.sim.reset(s.q0)
         self.ledger.restart()
+        self.observer.reset()
+        for controller in self._controllers.values():
+            controller.reset()
+        self._ideal.reset()
         if s.reference_position is None:
             pose = self.robot.tool_pose(s.q0)
             self.reference = ReferenceState.at_rest(pose.rotation, pose.translation)
@@ -258,12 +284,14 @@ class Session:
             controller = self._controllers[name] = make_controller(
                 name, self.scenario.q0, joint_limits=(robot.lowerPositionLimit, robot.upperPositionLimit),
                 recovery_posture=RECOVERY_POSTURE, control_period=self.dt,
-                torque_limits=self.sim.plant_config.torque_limits if self.qp_torque_limits else None,
+                actuator_limits=self.sim.plant_config.torque_limits, torque_rows=self.qp_torque_limits,
             )
             q, v = self.sim.state()
             terms = self.robot.terms(q, v + 1e-3)  # moving, so every branch of the kernels is loaded
-            u_nom = nominal_input(self.reference, self.goal, self.params.kp_ref, self.params.kd_ref)
-            self.reference.integrate(controller.step(terms, self.reference, u_nom, self.params).u_r, self.dt)
+            u_nom = reference_input(self.reference, self.goal, self.params)
+            self.reference.integrate(controller.step(terms, self.reference, u_nom, self.params, np.zeros(len(q))).u_r,
+                                     self.dt)  # fmt: skip
+            controller.reset()
         return self._controllers[name]
 
     def terms(self) -> Terms:
@@ -279,9 +307,12 @@ class Session:
         terms = self.robot.terms(q, v)
         terms_done = time.perf_counter()
         ref, goal, params = self.reference, self.goal, self.params
-        u_nom = nominal_input(ref, goal, params.kp_ref, params.kd_ref)
-        command = controller.step(terms, ref, u_nom, params)
+        applied = self.sim.applied  # what the motors delivered over the last tick
+        tau_ext = self.observer.update(terms, applied, self.dt, params.observer_gain)
+        u_nom = reference_input(ref, goal, params)
+        command = controller.step(terms, ref, u_nom, params, tau_ext)
         done = time.perf_counter()
+        tau_ext_ideal = self._ideal.prediction
         ledger = self.ledger.observe(command.V)
         tau = command.tau
         # Euclidean norms; `not (x <= limit)` is also true for NaN, so one comparison covers non-finite values.
@@ -295,6 +326,7 @@ class Session:
             self.reference = ref.integrate(command.u_r, self.dt)
             self.ledger.supply(terms, ref.xi, self.reference.xi, self.sim.external, self.sim.timestep)
             q_next, v_next = self.sim.state()
+            self._track_ideal_estimate(terms, v_next, params.observer_gain)
             xi_r = self.reference.xi
             speed_limit = MAX_TRANSIENT_SPEED if disturbed else MAX_JOINT_SPEED
             if instability is not None:
@@ -308,6 +340,12 @@ class Session:
             terms_time_s=terms_done - start, step_time_s=done - start, joint_limit=joint_limit, disturbed=disturbed,
             instability=instability, sampling_margin=sampling_margin(terms, params, self.dt), divergence=divergence,
             supplied_energy=ledger.supplied, passivity_margin=ledger.margin, saturated=saturated,
+            tau_ext_estimate=tau_ext, tau_ext_ideal=tau_ext_ideal,
         )  # fmt: skip
         self.time += self.dt
         return tick
+
+    def _track_ideal_estimate(self, terms: Terms, v_next: np.ndarray, gain: float) -> None:
+        """Advance `Tick.tau_ext_ideal` over the tick just simulated: the unmodelled torque the plant's own motion
+        shows, M (v_next − v)/dt + C v + g − τ_applied, through the observer's own filter."""
+        self._ideal.step(terms.M @ ((v_next - terms.v) / self.dt) + terms.nle - self.sim.applied, self.dt, gain)

@@ -84,6 +84,7 @@ class Sim:
         self._tool_body = int(self.model.site_bodyid[self._site])
         self._push = np.zeros(3)
         self._pushing = False
+        self.applied = np.zeros(len(joint_names))  # the torque the motors delivered on the last `step`, N·m
         # Views of the arm's entries when the joints are contiguous in MuJoCo (they are for this arm); MjData's
         # arrays never move, and a view made once saves the property access and the fancy indexing per tick.
         qpos, dof, act = _as_slice(self.map.qpos), _as_slice(self.map.dof), _as_slice(self.map.actuator)
@@ -115,6 +116,7 @@ class Sim:
         self.data.qvel[self.map.dof] = 0.0 if v is None else v
         self._push[:] = 0.0
         self._pushing = False
+        self.applied = np.zeros(self.map.dof.shape[0])
         self.set_drag(None)
         self.external = []
         mujoco.mj_forward(self.model, self.data)
@@ -127,12 +129,14 @@ class Sim:
 
     def set_torque(self, tau: np.ndarray) -> bool:
         """Command the motors; True if a torque limit clips τ (only with `torque_limits` on; MuJoCo's
-        `forcerange` then does the clamping)."""
+        `forcerange` then does the clamping). `applied` is then the torque the motors deliver."""
         if self._views is not None:
             self._views[2][:] = tau
         else:
             self.data.ctrl[self.map.actuator] = tau
-        return self._limited and bool((np.abs(tau) > self._limits).any())
+        clipped = self._limited and bool((np.abs(tau) > self._limits).any())
+        self.applied = np.clip(tau, -self._limits, self._limits) if clipped else tau
+        return clipped
 
     def set_drag(self, spring: Spring | None) -> None:
         """Start, move or (None) release the mouse spring; it acts from the next `step`."""
@@ -212,6 +216,13 @@ class Sim:
             if self.data.warning[kind].number > 0:
                 return kind.name.removeprefix("mjWARN_").lower()
         return None
+
+    def tool_grab(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """A mouse-spring grab of the tool point: the last link's body id, the point in that body's frame and in
+        the world (m)."""
+        body, point = self._tool_body, self.tool_position()
+        R = self.data.xmat[body].reshape(3, 3)
+        return body, R.T @ (point - self.data.xpos[body]), point
 
     def tool_position(self) -> np.ndarray:
         return self.data.site_xpos[self._site].copy()

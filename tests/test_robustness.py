@@ -1,0 +1,92 @@
+"""What the model does not know: pushes, the mouse spring, payloads, the slider corners and the motors' limits,
+one seeded closed-loop case per root cause the issue measured (the wide study is `passivity-cbf sweep`; README).
+
+Each case failed on main 3ad86d2: the payload ran away (joint speed, 0.97–1.95 s), the pushes at the barrier
+reached 10⁴ N·m and 10² rad/s, the overhead spring supplied a ledger L of 80 J, w₁ = 10³ diverged at 0.54 s on
+`paper`, K_P^ref = 20 with K_D^ref = 0.5 swung the joints past 50 rad/s."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.experiment import Drag, Push
+from app.runspec import RunSpec, execute
+
+pytestmark = pytest.mark.slow
+
+# Push directions (world frame) none of the guarantee tests or the README's studies use.
+DIRECTIONS = np.array([(0.42, 0.81, -0.41), (-0.73, 0.12, 0.67), (0.05, -0.93, -0.36)])
+DIRECTIONS /= np.linalg.norm(DIRECTIONS, axis=1)[:, None]
+
+
+def assert_robust(s: dict, *, recovered_within: float = 0.5, passive: bool = True) -> None:
+    """The issue's criteria for one run: bounded, no QP failure, every joint ≤ 20 rad/s, μ ≥ 0.98 ε again within
+    0.5 s of the disturbance's end and on every step after, and (without a payload) L ≤ 1 % of the energy in play."""
+    assert not s["diverged"], s["divergence"]
+    assert s["qp_failures"] == 0 and s["fallback_steps"] == 0
+    assert s["max_joint_speed"] <= 20.0
+    assert s["mu_recovery_s"] <= recovered_within
+    if passive:
+        assert s["max_passivity_margin_rel"] <= 1e-2
+
+
+@pytest.mark.parametrize("scenario, kg", [("reachable", 2.0), ("paper", 4.0)])
+def test_a_payload_no_longer_runs_away(scenario: str, kg: float) -> None:
+    """Root cause: the rows predicted the command's acceleration, which a payload's weight keeps M⁻¹τ_ext away
+    from the plant's, so joint 6's range row bound a radian from its range and the reference absorbed it."""
+    s = execute(RunSpec(scenario=scenario, duration=3.0, payload_kg=kg))
+    assert_robust(s, passive=False)
+    assert s["mu_settled_after_s"] <= 0.5 and s["steps_vdot_positive"] == 0
+
+
+@pytest.mark.parametrize("k", range(3))
+def test_pushes_at_the_barrier_are_felt_and_survived(k: int) -> None:
+    """Root cause: the rows did not know the push and their demands were capped in rad/s², so a push toward the
+    barrier met it at 10⁴ N·m. Now the observer's estimate shifts the rows and the demands stop at the motors'
+    reach: 30 N keeps μ ≥ 0.9 ε throughout, 60 N recovers."""
+    for force in (30.0, 60.0):
+        s = execute(RunSpec(scenario="paper", duration=3.0, pushes=(Push(1.0, tuple(force * DIRECTIONS[k]), 0.2),)))
+        assert_robust(s)
+        if force <= 30.0:
+            assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"]
+        assert s["max_external_force_estimate_error"] < 0.25 * force  # the residual's O(dt) error at the step
+
+
+def test_the_overhead_spring_supplies_what_the_ledger_sees() -> None:
+    """Root cause of the 80 J: the rows fought a force they did not know, with torques that no step of the
+    ledger's quadrature resolves. Grabbed and pulled 0.4 m sideways and down at full reach, 150 N."""
+    s = execute(RunSpec(scenario="overhead", duration=4.0, drags=(Drag(1.0, (0.3, -0.2, -0.17), 150.0, 0.3, 1.5),)))
+    assert_robust(s)
+    assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"]
+
+
+def test_the_issues_w1_corner_is_bounded() -> None:
+    """w₁ = 10³ on `paper` diverged at 0.54 s: with u_r dear the μ and V̇ rows were bought with (nearly free)
+    null-space acceleration. Now the correction is priced in the floored inertia metric and every joint's speed is
+    a barrier. (The page now stops at w₁ = 1: at this ratio the loop still creates energy, ~0.02 J; README.)"""
+    s = execute(RunSpec(scenario="paper", duration=4.0, w1=1000.0))
+    assert not s["diverged"] and s["qp_failures"] == 0 and s["max_joint_speed"] <= 20.0
+    assert s["steps_vdot_positive"] == 0 and s["min_mu"] >= 0.98 * s["epsilon"]
+
+
+@pytest.mark.parametrize("changes", [
+    {"w1": 1.0, "w2": 1.0, "kp_ref": 20.0, "kd_ref": 0.5, "epsilon": 0.06},  # the page's corners
+    {"w1": 0.01, "w2": 1000.0, "kp_ref": 20.0, "kd_ref": 0.5, "epsilon": 0.005},
+], ids=["w1/w2=1 kp20 kd0.5 eps=0.06", "w1/w2=1e-5 kp20 kd0.5 eps=0.005"])  # fmt: skip
+def test_slider_corners_on_paper(changes: dict) -> None:
+    """A lightly damped reference PD (K_P^ref = 20, K_D^ref = 0.5) swung the joints past 50 rad/s: the reference
+    now has a speed limit, and every joint's speed is a barrier."""
+    s = execute(RunSpec(scenario="paper", duration=4.0, **changes))
+    assert not s["diverged"] and s["qp_failures"] == 0 and s["max_joint_speed"] <= 20.0
+    assert s["steps_vdot_positive"] == 0
+    assert s["mu_settled_after_s"] <= 0.5  # ε above μ(q₀) = 0.039: the arm first climbs into the safe set
+
+
+def test_within_the_gen3_motor_limits_a_push_is_survived() -> None:
+    """With the plant's motors clamped at the Gen3's limits and the QP keeping τ inside them, a 30 N push toward
+    the paper's singularity: |τ| within the limits on every step, and the rest of the criteria hold."""
+    s = execute(RunSpec(scenario="paper", duration=3.0, torque_limits="gen3", qp_torque_limits=True,
+                        pushes=(Push(1.0, tuple(30.0 * DIRECTIONS[0]), 0.2),)))  # fmt: skip
+    assert_robust(s)
+    assert s["saturated_steps"] == 0 and s["max_abs_tau"] <= 39.0 + 1e-6
