@@ -100,8 +100,8 @@ def test_sweep_rrd_has_each_controllers_goals_coloured_by_worst_outcome(sweep8) 
 
 
 def report_table(text: str) -> dict[tuple[str, str], list[str]]:
-    """The report's table: {(controller, ε): cells}."""
-    lines = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| controller")]
+    """The report's first table (the guarantees): {(controller, ε): cells}."""
+    lines = text.split("\n\n")[2].splitlines()[2:]  # the title, the definition, then the table
     return {(c[0], c[1]): c for c in ([c.strip() for c in line.strip("|").split("|")] for line in lines)}
 
 
@@ -119,6 +119,8 @@ def test_report_numbers_recomputed_from_rows(sweep8) -> None:
             "vdot": [r["steps_vdot_positive"] == 0 for r in mine],
             "mu": [r["min_mu"] >= 0.98 * r["epsilon"] for r in mine],
             "bounded": [not r["diverged"] for r in mine],
+            "speed": [r["max_joint_speed"] <= 20 for r in mine],
+            "passive": [r["max_passivity_margin_rel"] <= 1e-2 for r in mine],
         }
         held["all"] = [all(v) for v in zip(*held.values())]
         expected = [name, eps, str(len(mine)), "0", *(f"{100 * np.mean(v):.0f} %" for v in held.values()),

@@ -1,15 +1,20 @@
 """The runs a sweep's options describe: goal sets, the product of the axes, one `Task` per run.
 
 An axis is a name and its values; a task carries its `RunSpec` and the axis values that produced it
-(`axes`), which become the row's `axis.*` columns and the report's groups. Adding an axis (payload, once
-the plant has a RunSpec field for it) is its list in the `axes` dict the command builds and its keyword in
-the `replace` of `build_tasks`.
+(`axes`), which become the row's `axis.*` columns and the report's groups. Adding an axis is its list in the
+`axes` dict the command builds and its entry in `SPEC_FIELDS` (or its own disturbance builder below).
+
+Disturbances are drawn per run: a push's and a drag's directions are uniform on the sphere, seeded by `--seed`,
+the goal and every axis value but the controller, so the four controllers meet the same disturbance on the
+same goal while every other cell of the sweep gets a fresh one.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
+import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -17,14 +22,18 @@ from typing import Any
 
 import numpy as np
 
-from ..experiment import Push
+from ..experiment import Drag, Push
 from ..runspec import RunSpec
 
 SHELL_CENTRE = np.array([0.0, 0.0, 0.3])  # m: about the shoulder, so the shell measures reach
 MIN_GOAL_Z = 0.05  # m above the floor
 GRID_RPY = (math.pi, 0.0, math.pi / 2)  # tool pointing down, as the paper's goal
 PUSH_DURATION = 0.2  # s, as `run --push`
-PUSH_AT = 0.25  # fraction of the run's duration at which a sweep's push starts
+PUSH_AT = 0.25  # fraction of the run's duration at which a sweep's push or drag starts
+DRAG_OFFSET_M = 0.3  # a sweep's drag moves the spring's target this far (over Drag.ramp, then holds it)
+# axis name -> RunSpec field it sets (the disturbance axes push and drag build their own specs)
+SPEC_FIELDS = {"controller": "controller", "epsilon": "epsilon", "control_rate": "control_rate", "w1": "w1", "w2": "w2",
+               "kp_ref": "kp_ref", "kd_ref": "kd_ref", "payload": "payload_kg"}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -121,23 +130,26 @@ def parse_goals(text: str, shell: tuple[float, float], seed: int) -> list[GoalPo
     return file_goals(Path(text))
 
 
-def push_direction(seed: int, goal_index: int) -> np.ndarray:
-    """A unit vector uniform on the sphere, fixed by (seed, goal index): every controller, ε and rate gets
-    the same push for the same goal."""
-    direction = np.random.default_rng([seed, goal_index]).normal(size=3)
+def disturbance_direction(seed: int, goal_index: int, axes: dict[str, Any], stream: int) -> np.ndarray:
+    """A unit vector uniform on the sphere, fixed by the seed, the goal and the axis values other than the
+    controller (so every controller gets the same one); `stream` tells the push's from the drag's."""
+    cell = {k: v for k, v in axes.items() if k != "controller"}
+    digest = hashlib.sha256(json.dumps(cell, sort_keys=True).encode()).digest()
+    direction = np.random.default_rng([seed, goal_index, int.from_bytes(digest[:8], "little"), stream]).normal(size=3)
     return direction / np.linalg.norm(direction)
 
 
 def build_tasks(base: RunSpec, goals: list[GoalPose], axes: dict[str, list], seed: int) -> list[Task]:
-    """One task per element of goals × controllers × epsilon × control_rate × push (in that nesting, so a
-    partial sweep covers the controllers evenly), duplicates (same key) dropped."""
+    """One task per element of goals × the product of the axes (in that nesting, so a partial sweep covers the
+    controllers evenly), duplicates (same key) dropped."""
     tasks, seen = [], set()
     for g, goal in enumerate(goals):
         for values in itertools.product(*axes.values()):
             a = dict(zip(axes, values))
-            spec = replace(base, goal_position=goal.position, goal_rpy=goal.rpy, controller=a["controller"],
-                           epsilon=a["epsilon"], control_rate=a["control_rate"],
-                           pushes=_pushes(a["push"], base.duration, seed, g))  # fmt: skip
+            fields = {SPEC_FIELDS[k]: v for k, v in a.items() if k in SPEC_FIELDS}
+            spec = replace(base, goal_position=goal.position, goal_rpy=goal.rpy, **fields,
+                           pushes=_pushes(a.get("push", 0.0), base.duration, seed, g, a),
+                           drags=_drags(a.get("drag", 0.0), base.duration, seed, g, a))  # fmt: skip
             task = Task(spec, {"goal": g, **a})
             if task.key not in seen:
                 seen.add(task.key)
@@ -145,8 +157,15 @@ def build_tasks(base: RunSpec, goals: list[GoalPose], axes: dict[str, list], see
     return tasks
 
 
-def _pushes(magnitude: float, duration: float, seed: int, goal_index: int) -> tuple[Push, ...]:
+def _pushes(magnitude: float, duration: float, seed: int, goal_index: int, axes: dict) -> tuple[Push, ...]:
     if magnitude == 0:
         return ()
-    force = magnitude * push_direction(seed, goal_index)
+    force = magnitude * disturbance_direction(seed, goal_index, axes, 0)
     return (Push(PUSH_AT * duration, tuple(float(f) for f in force), PUSH_DURATION),)  # type: ignore[arg-type]
+
+
+def _drags(max_force: float, duration: float, seed: int, goal_index: int, axes: dict) -> tuple[Drag, ...]:
+    if max_force == 0:
+        return ()
+    offset = DRAG_OFFSET_M * disturbance_direction(seed, goal_index, axes, 1)
+    return (Drag(PUSH_AT * duration, tuple(float(x) for x in offset), float(max_force)),)  # type: ignore[arg-type]

@@ -18,8 +18,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
-from controllers import CONTROLLER_NAMES
+from controllers import CONTROLLER_NAMES, Params
 
+from ..plant import TORQUE_LIMIT_SETS
 from ..runspec import RunSpec, SpecError
 from ..scenarios import SCENARIOS
 from ..usage import fail
@@ -27,6 +28,7 @@ from . import report
 from .axes import GoalsError, Task, build_tasks, parse_goals
 from .store import RunStore
 
+AXES = ("controller", "epsilon", "control_rate", "push", "drag", "payload", "w1", "w2", "kp_ref", "kd_ref")
 REPORT = "report.md"
 RRD = "sweep.rrd"
 INVOCATIONS = "invocations.jsonl"
@@ -34,7 +36,8 @@ INVOCATIONS = "invocations.jsonl"
 
 def add_parser(sub: argparse._SubParsersAction, finite) -> None:
     """The `sweep` subcommand's options (`finite`: the CLI's finite-float type)."""
-    p = sub.add_parser("sweep", help="many runs over goals, controllers, ε, rates and pushes; resumable")
+    p = sub.add_parser("sweep", help="many runs over goals, controllers, ε, rates, weights, pushes, drags and "
+                                     "payloads; resumable")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results directory (resumed if it exists)")
     p.add_argument("--goals", default="random:200", metavar="random:N|grid:N|FILE.csv",
                    help="goal set: N random in the shell, an N×N×N lattice in it, or x y z r p y rows (default random:200)")
@@ -45,7 +48,20 @@ def add_parser(sub: argparse._SubParsersAction, finite) -> None:
     p.add_argument("--control-rate", nargs="+", type=finite, default=[1000.0], help="control rates, Hz")
     p.add_argument("--push", nargs="+", type=finite, default=[0.0], metavar="MAG",
                    help="push magnitudes, N (0: none): one push per run at a quarter of the duration, for 0.2 s, "
-                        "along a direction fixed by the seed and the goal")  # fmt: skip
+                        "in a random direction drawn per run (the same for every controller)")  # fmt: skip
+    p.add_argument("--drag", nargs="+", type=finite, default=[0.0], metavar="N",
+                   help="mouse-spring force caps, N (0: none): the spring on the last link, its target moved 0.3 m in "
+                        "a random direction over 0.3 s from a quarter of the duration and held 1 s")  # fmt: skip
+    p.add_argument("--payload", nargs="+", type=finite, default=[0.0], metavar="KG",
+                   help="point masses at the tool, plant only, kg")
+    defaults = Params()
+    for name, help_ in (("w1", "weights of ‖u_r − u_nom‖²"), ("w2", "weights of the task residual"),
+                        ("kp_ref", "reference PD stiffnesses, 1/s²"), ("kd_ref", "reference PD dampings, 1/s")):
+        p.add_argument("--" + name.replace("_", "-"), nargs="+", type=finite, default=[getattr(defaults, name)],
+                       help=help_)  # fmt: skip
+    p.add_argument("--torque-limits", choices=TORQUE_LIMIT_SETS, default=None,
+                   help="clamp the plant's motors at these actuators' torque limits")
+    p.add_argument("--qp-torque-limits", action="store_true", help="the QP controllers keep |τ| within the motor limits")
     p.add_argument("--duration", type=finite, default=10.0, help="simulated time per run, s (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random goals and push directions")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="reachable",
@@ -69,20 +85,18 @@ def tasks_from_args(args: argparse.Namespace) -> list[Task]:
         raise fail("--workers", f"must be at least 1, got {args.workers}")
     if args.worst < 0:
         raise fail("--worst", f"must be non-negative, got {args.worst}")
-    if any(not m >= 0 for m in args.push):
-        raise fail("--push", f"magnitudes must be non-negative, got {args.push}")
+    for option, values in (("--push", args.push), ("--drag", args.drag), ("--payload", args.payload)):
+        if any(not m >= 0 for m in values):
+            raise fail(option, f"values must be non-negative, got {values}")
     try:
         goals = parse_goals(args.goals, (r_min, r_max), args.seed)
     except GoalsError as err:
         raise fail("--goals", str(err)) from None
-    axes = {"controller": list(dict.fromkeys(args.controllers)), "epsilon": list(dict.fromkeys(args.epsilon)),
-            "control_rate": list(dict.fromkeys(args.control_rate)), "push": list(dict.fromkeys(args.push))}  # fmt: skip
+    axes = {name: list(dict.fromkeys(getattr(args, "controllers" if name == "controller" else name)))
+            for name in AXES}  # fmt: skip
     try:
-        base = RunSpec(scenario=args.scenario, duration=args.duration)
-        for eps in axes["epsilon"]:
-            RunSpec(epsilon=eps)
-        for rate in axes["control_rate"]:
-            RunSpec(control_rate=rate)
+        base = RunSpec(scenario=args.scenario, duration=args.duration, torque_limits=args.torque_limits,
+                       qp_torque_limits=args.qp_torque_limits)  # fmt: skip
         return build_tasks(base, goals, axes, args.seed)
     except SpecError as err:
         raise fail(err.option, str(err)) from None

@@ -1,11 +1,15 @@
 """The sweep report: per controller (and per value of every axis that has more than one), how often each
-guarantee held, with the worst runs and the command that reproduces each one alone.
+guarantee held, how the arm fared under disturbances, the worst runs and the command that reproduces each one.
 
 It reads only these row fields: key, status, error, controller, epsilon, min_mu, max_vdot,
-steps_vdot_positive, qp_failures, diverged, step_time_us.median, axis.* and spec.*; any others are ignored.
-A guarantee "held" in a run when: no QP failure (`qp_failures == 0`); V̇ ≤ 1e-6 on every step
-(`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step (`min_mu >= 0.98 * epsilon`); and the run did not
-diverge. Shares are over the runs that finished (status "ok"); errors are counted apart.
+steps_vdot_positive, qp_failures, diverged, max_abs_tau, max_joint_speed, mu_recovery_s, min_mu_disturbed,
+max_passivity_margin_rel, step_time_us.median, axis.* and spec.*; any others are ignored (rows of older
+sweeps lack some: those checks then count as not held). A run "held" when: no QP failure (`qp_failures ==
+0`); V̇ ≤ 1e-6 on every step (`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step, or, with a push, drag or
+payload, again within 0.5 s after the disturbance ends and on every step after (`mu_recovery_s <= 0.5`; a
+payload never ends, so from 0.5 s on); no divergence; every joint ≤ 20 rad/s (`max_joint_speed`); and the
+passivity ledger within 1 % of the energy in play (`max_passivity_margin_rel <= 0.01`; not with a payload,
+which the ledger cannot see). Shares are over the runs that finished (status "ok"); errors are counted apart.
 """
 
 from __future__ import annotations
@@ -18,8 +22,13 @@ from typing import Any
 from .worker import spec_of
 
 MU_FRACTION = 0.98  # min μ ≥ MU_FRACTION · ε counts as holding the barrier
-GROUP_AXES = ("epsilon", "control_rate", "push")  # axes the report splits by when they take several values
-CHECKS = ("qp_ok", "vdot_ok", "mu_ok", "bounded")
+MU_DISTURBED_FRACTION = 0.9  # μ ≥ this · ε while a push or drag acts (the robustness table's column)
+RECOVERY_S = 0.5  # μ must hold again this soon after a disturbance ends, s
+MAX_JOINT_SPEED = 20.0  # rad/s
+MAX_MARGIN_REL = 1e-2  # max L over the energy in play
+# axes the report splits by when they take several values
+GROUP_AXES = ("epsilon", "control_rate", "push", "drag", "payload", "w1", "w2", "kp_ref", "kd_ref")
+CHECKS = ("qp_ok", "vdot_ok", "mu_ok", "bounded", "speed_ok", "passive_ok")
 
 
 def _num(row: dict[str, Any], name: str) -> float:
@@ -27,18 +36,30 @@ def _num(row: dict[str, Any], name: str) -> float:
     return math.nan if value is None else float(value)
 
 
+def disturbed(row: dict[str, Any]) -> bool:
+    """Whether the run had a push, a drag or a payload."""
+    return bool(row.get("spec.pushes") or row.get("spec.drags") or (row.get("spec.payload_kg") or 0) > 0)
+
+
 def checks(row: dict[str, Any]) -> dict[str, bool]:
     """Which guarantees held in one finished run (a missing or non-finite number counts as not held)."""
+    if disturbed(row):
+        mu_ok = _num(row, "mu_recovery_s") <= RECOVERY_S
+    else:
+        mu_ok = _num(row, "min_mu") >= MU_FRACTION * _num(row, "epsilon")
+    payload = (row.get("spec.payload_kg") or 0) > 0
     return {
         "qp_ok": row.get("qp_failures") == 0,
         "vdot_ok": row.get("steps_vdot_positive") == 0,
-        "mu_ok": _num(row, "min_mu") >= MU_FRACTION * _num(row, "epsilon"),
+        "mu_ok": mu_ok,
         "bounded": row.get("diverged") is False,
+        "speed_ok": _num(row, "max_joint_speed") <= MAX_JOINT_SPEED,
+        "passive_ok": payload or _num(row, "max_passivity_margin_rel") <= MAX_MARGIN_REL,
     }
 
 
 def outcome(row: dict[str, Any]) -> str:
-    """"error", "diverged", "violated" (bounded but a guarantee failed) or "held" (all four held)."""
+    """"error", "diverged", "violated" (bounded but a guarantee failed) or "held" (all of them held)."""
     if row.get("status") != "ok":
         return "error"
     c = checks(row)
@@ -65,6 +86,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     mus = [m for m in (_num(r, "min_mu") for r in ok) if math.isfinite(m)]
     vdots = [v for v in (_num(r, "max_vdot") for r in ok) if math.isfinite(v)]
     steps = [t for t in (_num(r, "step_time_us.median") for r in ok) if math.isfinite(t)]
+    during = [_num(r, "min_mu_disturbed") / _num(r, "epsilon") for r in ok if r.get("min_mu_disturbed") is not None]
     return {
         "runs": len(rows),
         "errors": len(rows) - n,
@@ -74,7 +96,17 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "worst_min_mu": min(mus) if mus else math.nan,
         "worst_max_vdot": max(vdots) if vdots else math.nan,
         "median_step_us": statistics.median(steps) if steps else math.nan,
+        "share_mu_disturbed_ok": sum(d >= MU_DISTURBED_FRACTION for d in during) / len(during) if during else math.nan,
+        "worst_mu_disturbed_rel": min(during) if during else math.nan,
+        **{f"worst_{name}": _worst(ok, name) for name in ("max_abs_tau", "max_joint_speed", "mu_recovery_s",
+                                                           "max_passivity_margin_rel")},
     }
+
+
+def _worst(rows: list[dict[str, Any]], name: str) -> float:
+    """The largest finite value of a row field (nan if none)."""
+    values = [v for v in (_num(r, name) for r in rows) if math.isfinite(v)]
+    return max(values) if values else math.nan
 
 
 def groups(rows: list[dict[str, Any]]) -> tuple[list[str], dict[tuple, dict[str, Any]]]:
@@ -113,26 +145,43 @@ def markdown(rows: list[dict[str, Any]], n_worst: int = 10, title: str = "Sweep 
     """The whole report as Markdown (also printed to stdout)."""
     axes, table = groups(rows)
     lines = [f"# {title}", "", f"{len(rows)} runs, {sum(r.get('status') != 'ok' for r in rows)} errors. "
-             f"A guarantee holds in a run when: no QP failure; V̇ ≤ 1e-6 W on every step; μ ≥ {MU_FRACTION} ε on "
-             "every step; no divergence. Shares are over the runs that finished.", ""]  # fmt: skip
-    head = ["controller", *axes, "runs", "errors", "no QP failure", "V̇ ≤ 1e-6", f"μ ≥ {MU_FRACTION} ε", "bounded",
-            "all four", "median min μ", "worst min μ", "worst max V̇ (W)", "median step (µs)"]  # fmt: skip
+             f"A run holds when: no QP failure; V̇ ≤ 1e-6 W on every step; μ ≥ {MU_FRACTION} ε on every step (with "
+             f"a push, drag or payload: again within {RECOVERY_S:g} s after it ends, and on every step after); no "
+             f"divergence; every joint ≤ {MAX_JOINT_SPEED:g} rad/s; the passivity ledger's L ≤ {MAX_MARGIN_REL:g} of "
+             "the energy in play (not checked with a payload, which the ledger cannot see). Shares are over the "
+             "runs that finished.", ""]  # fmt: skip
+    head = ["controller", *axes, "runs", "errors", "no QP failure", "V̇ ≤ 1e-6", "μ ≥ 0.98 ε", "bounded",
+            f"joints ≤ {MAX_JOINT_SPEED:g} rad/s", "passive", "all", "median min μ", "worst min μ", "worst max V̇ (W)",
+            "median step (µs)"]  # fmt: skip
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for key, s in table.items():
         cells = [*(str(k) for k in key), str(s["runs"]), str(s["errors"]),
                  *(_pct(s[f"share_{c}"]) for c in (*CHECKS, "all")),
                  _g(s["median_min_mu"]), _g(s["worst_min_mu"]), _g(s["worst_max_vdot"]), _g(s["median_step_us"])]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "## Disturbances and effort", "",
+              f"Worst values over each group's runs; μ while disturbed is min μ / ε while a push or drag acted (share "
+              f"with ≥ {MU_DISTURBED_FRACTION:g}); recovery is the time after the last disturbance ends until μ ≥ "
+              f"{MU_FRACTION} ε holds for good (a payload: from t = 0).", ""]  # fmt: skip
+    head = ["controller", *axes, "max &#124;τ&#124; (N·m)", "max joint speed (rad/s)", "μ recovery (s)",
+            f"μ ≥ {MU_DISTURBED_FRACTION:g} ε while disturbed", "min μ/ε while disturbed", "max L / energy in play"]  # fmt: skip
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, s in table.items():
+        cells = [*(str(k) for k in key), _g(s["worst_max_abs_tau"]), _g(s["worst_max_joint_speed"]),
+                 _g(s["worst_mu_recovery_s"]), _pct(s["share_mu_disturbed_ok"]), _g(s["worst_mu_disturbed_rel"]),
+                 _g(s["worst_max_passivity_margin_rel"])]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
     bad = worst(rows, n_worst)
     lines += ["", f"## Worst runs ({len(bad)} shown)", ""]
     if not bad:
-        lines.append("Every finished run held all four guarantees.")
+        lines.append("Every finished run held every guarantee.")
     for r in bad:
         failed = ", ".join(name for name, held in checks(r).items() if not held)
         diverged = f", diverged at {_g(_num(r, 'diverged_at_s'))} s" if r.get("diverged") else ""
         lines += [f"- `{r['key']}` {r.get('controller')}: failed {failed}; min μ {_g(_num(r, 'min_mu'))} "
                   f"(ε {_g(_num(r, 'epsilon'))}), max V̇ {_g(_num(r, 'max_vdot'))} W, "
-                  f"{r.get('steps_vdot_positive')} steps V̇ > 1e-6, {r.get('qp_failures')} QP failures{diverged}",
+                  f"{r.get('steps_vdot_positive')} steps V̇ > 1e-6, {r.get('qp_failures')} QP failures, max joint "
+                  f"speed {_g(_num(r, 'max_joint_speed'))} rad/s, μ recovery {_g(_num(r, 'mu_recovery_s'))} s{diverged}",
                   f"  `{spec_of(r).command()}`"]  # fmt: skip
     errors = [r for r in rows if r.get("status") != "ok"]
     if errors:
