@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, nominal_input
+from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, reference_input
 
 from . import experiment, telemetry
 from .scenarios import get_scenario
@@ -43,6 +43,7 @@ class BenchState:
     goal: Goal
     cbf_active: bool
     passivity_active: bool
+    tau_applied: np.ndarray  # the torque applied over the tick before (the observer's input)
 
 
 def percentiles(samples_s: list[float] | np.ndarray) -> dict[str, float]:
@@ -56,13 +57,16 @@ def collect_states(n_states: int, duration_s: float = 10.0) -> list[BenchState]:
     """n_states states evenly spaced in time along the paper scenario under the proposed controller."""
     session = Session(get_scenario("paper"), controller_name="proposed")
     n_steps = round(duration_s * session.control_rate)
+    applied = np.zeros(session.robot.nv)
     keep = set(np.linspace(0, n_steps - 1, n_states).round().astype(int).tolist())
     states = []
     for k in range(n_steps):
         tick = session.tick()
         if k in keep:
             c = tick.command
-            states.append(BenchState(tick.q, tick.v, tick.reference, tick.goal, c.cbf_active, c.passivity_active))
+            states.append(BenchState(tick.q, tick.v, tick.reference, tick.goal, c.cbf_active, c.passivity_active,
+                                     applied))  # fmt: skip
+        applied = tick.command.tau
         if tick.diverged:
             raise RuntimeError("the proposed controller diverged on the paper scenario")
     return states
@@ -75,8 +79,8 @@ def _floor_problems(session: Session, states: list[BenchState], params: Params) 
     problems = []
     for s in states:
         terms = robot.terms(s.q, s.v)
-        u_nom = nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref)
-        qp = proposed.problem(terms, s.reference, u_nom, params)[0]  # whitened: identity Hessian
+        u_nom = reference_input(s.reference, s.goal, params)
+        qp = proposed.problem(terms, s.reference, u_nom, params, np.zeros(terms.v.shape[0]))[0]  # whitened: identity Hessian
         problems.append((np.eye(qp.c.shape[0]), qp.c, np.asfortranarray(qp.G), np.full(qp.h.shape[0], -np.inf), qp.h))
     return problems
 
@@ -94,15 +98,16 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
     step, a cost no real loop pays.)
 
     Returns {"floor": {"pinocchio": [...], "piqp": [...]}, NAME: {"total", "terms", "qp_build", "qp_solve",
-    "rest": [...]}}."""
-    robot = session.robot
+    "observer", "rest": [...]}}. A controller's step is what a tick runs for it: the model terms, the external-torque
+    observer's update and the controller's step."""
+    robot, observer, dt = session.robot, session.observer, session.dt
     controllers = {name: session.controller(name) for name in CONTROLLER_NAMES}
     piqp_solvers = {}
     problems = _floor_problems(session, states, params)
-    u_noms = [nominal_input(s.reference, s.goal, params.kp_ref, params.kd_ref) for s in states]
+    u_noms = [reference_input(s.reference, s.goal, params) for s in states]
     out: dict[str, dict] = {"floor": {"pinocchio": [], "piqp": []}}
     for name in controllers:
-        out[name] = {"total": [], "terms": [], "qp_build": [], "qp_solve": [], "rest": []}
+        out[name] = {"total": [], "terms": [], "observer": [], "qp_build": [], "qp_solve": [], "rest": []}
 
     def floor_pinocchio(block: range, keep: bool) -> None:
         for i in block:
@@ -134,15 +139,18 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
                 start = time.perf_counter()
                 terms = robot.terms(state.q, state.v)
                 terms_done = time.perf_counter()
-                command = ctrl.step(terms, state.reference, u_noms[i], params)
+                tau_ext = observer.update(terms, state.tau_applied, dt, params.observer_gain)
+                observed = time.perf_counter()
+                command = ctrl.step(terms, state.reference, u_noms[i], params, tau_ext)
                 done = time.perf_counter()
                 if keep:
-                    total, t_terms = done - start, terms_done - start
+                    total, t_terms, t_obs = done - start, terms_done - start, observed - terms_done
                     phases["total"].append(total)
                     phases["terms"].append(t_terms)
+                    phases["observer"].append(t_obs)
                     phases["qp_build"].append(command.build_time_s)
                     phases["qp_solve"].append(command.solve_time_s)
-                    phases["rest"].append(total - t_terms - command.build_time_s - command.solve_time_s)
+                    phases["rest"].append(total - t_terms - t_obs - command.build_time_s - command.solve_time_s)
 
         return run
 

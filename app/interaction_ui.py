@@ -1,5 +1,5 @@
-"""The page's interaction pieces: the mouse spring on the arm, the passivity ledger's plot and status, and
-the plant (model error, torque limits) controls. `ControlPanel` builds one `InteractionPanel` and calls
+"""The page's interaction pieces: the mouse spring on the arm, the arrow of the estimated external force at the
+tool, the passivity ledger's plot and status, and the plant (model error, torque limits) controls. `ControlPanel` builds one `InteractionPanel` and calls
 its `render` / `refresh` / `status_lines`; everything else about these features lives here.
 
 Mouse spring (physics in `drag.py`): Ctrl + left-drag on any link of the arm grabs the point under the
@@ -31,7 +31,35 @@ from .robot_view import RobotView
 from .session import Tick
 
 SPRING_RGB = (255, 140, 0)
+FORCE_RGB = (200, 30, 160)
+FORCE_ARROW_M_PER_N = 0.005  # arrow length per newton of estimated force (60 N: 0.3 m)
+FORCE_ARROW_MIN_N = 1.0  # below this the arrow is hidden (the estimate of an unpushed arm is ~0.01 N)
 LEDGER_WINDOW = 300  # plot points (10 s at the render rate)
+MAX_PAGE_PAYLOAD_KG = 4.0
+
+
+class ForceArrow:
+    """The observer's estimate of the external force at the tool (`Tick.external_force_estimate`), drawn as an
+    arrow from the tool point: what the barrier rows feel of a push, the mouse spring or a payload."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.handle = server.scene.add_arrows("/external_force", np.zeros((1, 2, 3)), FORCE_RGB, shaft_radius=0.006,
+                                              head_radius=0.015, head_length=0.03, visible=False)  # fmt: skip
+        self.force = np.zeros(3)
+
+    def render(self, tick: Tick) -> None:
+        self.force = tick.external_force_estimate
+        size = float(np.linalg.norm(self.force))
+        if not (size >= FORCE_ARROW_MIN_N and np.isfinite(size)):
+            if self.handle.visible:
+                self.handle.visible = False
+            return
+        start = tick.tool_p
+        self.handle.points = np.array([[start, start + FORCE_ARROW_M_PER_N * self.force]], dtype=np.float32)
+        self.handle.visible = True
+
+    def status(self) -> str:
+        return f"**External force (estimated)** {np.linalg.norm(self.force):.1f} N at the tool"
 
 
 class MouseDrag:
@@ -112,6 +140,7 @@ class InteractionPanel:
     def __init__(self, server: viser.ViserServer, loop: LiveLoop, view: RobotView) -> None:
         self.loop = loop
         self.drag = MouseDrag(server, loop, view)
+        self.arrow = ForceArrow(server)
         self._history: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=LEDGER_WINDOW)
         self._max_margin = -np.inf
         self._drag_line = ""
@@ -127,8 +156,10 @@ class InteractionPanel:
             self.reset_ledger = gui.add_button("Reset ledger", hint="restart S and L at the current state")
             self.reset_ledger.on_click(lambda _e: self.loop.restart_ledger())
             plant = loop.session.sim.plant
-            self.payload = gui.add_slider("Payload (kg)", min=0.0, max=3.0, step=0.1, initial_value=plant.payload_kg,
-                                          hint="point mass at the tool, plant only; applied at the next reset")  # fmt: skip
+            self.payload = gui.add_slider("Payload (kg)", min=0.0, max=MAX_PAGE_PAYLOAD_KG, step=0.1,
+                                          initial_value=plant.payload_kg,
+                                          hint="point mass at the tool, plant only (the Gen3's rated payload is 4 kg); "
+                                               "applied at the next reset")  # fmt: skip
             self.damping = gui.add_slider("Joint damping", min=0.0, max=2.0, step=0.05, initial_value=plant.joint_damping,
                                           hint="N·m·s/rad on every joint, plant only; at the next reset")  # fmt: skip
             self.friction = gui.add_slider("Joint friction", min=0.0, max=2.0, step=0.05,
@@ -144,6 +175,8 @@ class InteractionPanel:
     def _on_plant(self) -> None:
         """Validate the page's plant controls (viser does not) and ask for them at the next reset."""
         try:
+            if not float(self.payload.value) <= MAX_PAGE_PAYLOAD_KG:
+                raise PlantError("payload_kg", f"the page offers at most {MAX_PAGE_PAYLOAD_KG:g} kg")
             options = PlantOptions(payload_kg=float(self.payload.value), joint_damping=float(self.damping.value),
                                    joint_friction=float(self.friction.value),
                                    torque_limits="gen3" if self.limits.value else None)  # fmt: skip
@@ -160,6 +193,7 @@ class InteractionPanel:
     def render(self, tick: Tick) -> None:
         """Render thread, every frame: the spring line and one plot point."""
         self._drag_line = self.drag.render()
+        self.arrow.render(tick)
         self._history.append((self.loop.clock, tick.supplied_energy, tick.passivity_margin))
 
     def refresh(self) -> None:
@@ -169,7 +203,7 @@ class InteractionPanel:
             self.plot.data = (t, np.where(np.isfinite(S), S, np.nan), np.where(np.isfinite(L), L, np.nan))
 
     def status_lines(self, tick: Tick | None) -> list[str]:
-        """Three lines for the status panel: ledger, drag, plant."""
+        """Four lines for the status panel: ledger, drag, external force, plant."""
         ledger = self.loop.session.ledger
         if tick is None:
             lines = ["**Ledger** —"]
@@ -177,6 +211,7 @@ class InteractionPanel:
             lines = [f"**Ledger** S {tick.supplied_energy:.4g} J, L {tick.passivity_margin:.3g} J, "
                      f"max L {ledger.max_margin:.3g} J ({ledger.max_margin_rel:.2g} of the energy in play)"]  # fmt: skip
         lines.append(self._drag_line or self.drag.render())
+        lines.append(self.arrow.status())
         plant = self.loop.session.sim.plant
         pending = "" if self._requested == plant else " · **changes at the next reset**"
         saturated = f", saturated {self.loop.saturated_ticks} ticks" if plant.torque_limits else ""

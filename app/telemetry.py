@@ -7,8 +7,9 @@ the SDK's in-process servers bind 0.0.0.0 and cannot be stopped); a recording ma
 second `RecordingStream` with a file sink (`LiveTelemetry`), so the live stream never changes sinks and a
 recording's cost in memory does not grow with its length.
 Entity paths are a contract shared by `run --record` and the web app: `plots/V`, `plots/Vdot`, `plots/mu`,
-`plots/epsilon`, `plots/supplied_energy` and `plots/passivity_margin` (the passivity ledger's S and L);
-also `plots/tau` (7 joints), `timing/step_us`, `timing/solve_us`, `pose/tool`,
+`plots/epsilon`, `plots/supplied_energy` and `plots/passivity_margin` (the passivity ledger's S and L),
+`plots/external_force` (the observer's estimate of the force at the tool, 3, N) and `plots/external_torque`
+(its external joint torque, 7, N·m); also `plots/tau` (7 joints), `timing/step_us`, `timing/solve_us`, `pose/tool`,
 `pose/reference`, `pose/goal` (positions, m) and `events/log` (controller switches, resets, notices).
 """
 
@@ -37,11 +38,12 @@ APP_ID = "passivity_cbf"
 TIMELINE = "sim_time"
 SCALARS = {  # entity path -> per-tick width
     "plots/V": 1, "plots/Vdot": 1, "plots/mu": 1, "plots/epsilon": 1, "plots/tau": 7,
-    "plots/supplied_energy": 1, "plots/passivity_margin": 1,
+    "plots/supplied_energy": 1, "plots/passivity_margin": 1, "plots/external_force": 3, "plots/external_torque": 7,
     "timing/step_us": 1, "timing/solve_us": 1, "pose/tool": 3, "pose/reference": 3, "pose/goal": 3,
 }  # fmt: skip
 
 
+_NO_TORQUE = np.zeros(7)
 LIVE_WINDOW_S = 10.0  # the time-series views show the last seconds before the time cursor
 
 
@@ -69,6 +71,8 @@ def blueprint() -> rrb.Blueprint:
                 rrb.Tabs(
                     _series("Passivity ledger (J)", "/plots", ["/plots/supplied_energy", "/plots/passivity_margin"]),
                     _series("Torque τ (N·m)", "/plots", "/plots/tau"),
+                    _series("External force, estimated (N)", "/plots", "/plots/external_force"),
+                    _series("External joint torque, estimated (N·m)", "/plots", "/plots/external_torque"),
                     _series("Step time (µs)", "/timing"),
                     _series("Positions (m)", "/pose"),
                 ),
@@ -97,6 +101,8 @@ def _log_styles(rec: rr.RecordingStream) -> None:
     for path, (name, color) in styles.items():
         rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
     rec.log("plots/tau", rr.SeriesLines(names=[f"τ{i + 1}" for i in range(7)]), static=True)
+    rec.log("plots/external_force", rr.SeriesLines(names=["F̂x", "F̂y", "F̂z"]), static=True)
+    rec.log("plots/external_torque", rr.SeriesLines(names=[f"τ̂{i + 1}" for i in range(7)]), static=True)
 
 
 def log_event(recs: list[rr.RecordingStream], t: float, text: str, level: str = "INFO") -> None:
@@ -137,6 +143,8 @@ class TickBuffer:
         rows["plots/mu"].append(c.mu)
         rows["plots/epsilon"].append(epsilon)
         rows["plots/tau"].append(c.tau)
+        rows["plots/external_force"].append(tick.external_force_estimate)
+        rows["plots/external_torque"].append(tick.tau_ext_estimate if tick.tau_ext_estimate is not None else _NO_TORQUE)
         rows["plots/supplied_energy"].append(tick.supplied_energy)
         rows["plots/passivity_margin"].append(tick.passivity_margin)
         rows["timing/step_us"].append(tick.step_time_s * 1e6)

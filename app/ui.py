@@ -65,11 +65,20 @@ class SliderSpec:
 
 
 SLIDERS = (
-    SliderSpec("epsilon", "epsilon", 0.005, 0.1, 0.001, hint="manipulability bound: the CBF keeps μ ≥ ε"),
-    SliderSpec("w1 (log₁₀)", "w1", -2.0, 3.0, 0.1, log=True, hint="weight of ‖u_r − u_nom‖² (proposed)"),
-    SliderSpec("w2 (log₁₀)", "w2", -1.0, 3.0, 0.1, log=True, hint="weight of the task-force residual ‖r‖²"),
-    SliderSpec("kp_ref", "kp_ref", 0.5, 20.0, 0.5, hint="reference PD stiffness K_P^ref, 1/s²"),
-    SliderSpec("kd_ref", "kd_ref", 0.5, 20.0, 0.5, hint="reference PD damping K_D^ref, 1/s"),
+    SliderSpec("epsilon", "epsilon", 0.005, 0.06, 0.001,
+               hint="manipulability bound: the CBF keeps μ ≥ ε (the Gen3's largest μ is ≈ 0.11: above 0.06 the safe "
+                    "set shrinks to a few postures around it; q₀'s μ is 0.039, so above that the arm first climbs "
+                    "into the safe set)"),  # fmt: skip
+    SliderSpec("w1 (log₁₀)", "w1", -2.0, 0.0, 0.1, log=True,
+               hint="weight of ‖u_r − u_nom‖² (proposed); at most 1 (with w2 ≥ 1, the reference is never dearer than "
+                    "the arm): where it was dearer the V̇ row was met with the arm's acceleration, which alternated "
+                    "from tick to tick (±5000 rad/s² on the wrist at w1/w2 = 10⁴, V rising 2e-4 J a tick at 10)"),  # fmt: skip
+    SliderSpec("w2 (log₁₀)", "w2", 0.0, 3.0, 0.1, log=True,
+               hint="weight of the arm's correction to eq. 9 (task residual and null-space motion); at least 1 (see w1)"),
+    SliderSpec("kp_ref", "kp_ref", 0.5, 20.0, 0.5,
+               hint="reference PD stiffness K_P^ref, 1/s²; the reference's speed stays within 1.5 m/s and 3 rad/s"),
+    SliderSpec("kd_ref", "kd_ref", 0.5, 20.0, 0.5,
+               hint="reference PD damping K_D^ref, 1/s; lightly damped settings oscillate, within the speed limits"),
 )
 
 

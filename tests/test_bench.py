@@ -13,7 +13,7 @@ from pathlib import Path
 from controllers import CONTROLLER_NAMES
 
 STATS = {"median", "p90", "p99", "max"}
-PHASES = {"terms", "qp_build", "qp_solve", "rest"}
+PHASES = {"terms", "observer", "qp_build", "qp_solve", "rest"}
 
 
 def test_bench_json_fields(tmp_path: Path) -> None:

@@ -77,8 +77,8 @@ def test_sliders_set_params_and_out_of_range_values_are_clamped(app) -> None:
     wait_until(lambda: app.loop.session.params.epsilon == 0.05, what="ε to reach the session")
 
     app.panel.sliders["epsilon"].value = 0.5
-    assert app.panel.sliders["epsilon"].value == 0.1 and app.loop.params.epsilon == 0.1
-    assert any("epsilon: 0.5 is outside [0.005, 0.1]" in n for n in notices(app))
+    assert app.panel.sliders["epsilon"].value == 0.06 and app.loop.params.epsilon == 0.06
+    assert any("epsilon: 0.5 is outside [0.005, 0.06]" in n for n in notices(app))
 
     app.panel.sliders["w1"].value = float("nan")  # not finite: back to the current value
     assert app.loop.params.w1 == 1.0 and app.panel.sliders["w1"].value == 0.0
@@ -111,11 +111,11 @@ def test_goal_to_tool_puts_goal_and_gizmo_at_the_tool(app) -> None:
 
 def test_identical_consecutive_notices_collapse_with_a_count(app) -> None:
     for _ in range(12):
-        app.panel.sliders["epsilon"].value = 0.5  # clamped to 0.1 each time, with the same notice
+        app.panel.sliders["epsilon"].value = 0.5  # clamped to 0.06 each time, with the same notice
     app.panel.controller.value = "damped_ls"
     app.panel.sliders["epsilon"].value = 0.5
     lines = [n.line() for n in app.loop.notices]
-    clamped = "⚠ epsilon: 0.5 is outside [0.005, 0.1]; set to 0.1"
+    clamped = "⚠ epsilon: 0.5 is outside [0.005, 0.06]; set to 0.06"
     assert lines[-3:] == [f"{clamped} (×12)", "controller → damped_ls", clamped]
     app.panel.refresh_status(app.loop.latest)
     assert f"{clamped} (×12)" in app.panel.notices.content
