@@ -7,6 +7,7 @@ Set PASSIVITY_CBF_SCREENSHOT=path.png to keep the page's screenshot (the README'
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 from pathlib import Path
@@ -17,7 +18,8 @@ from PIL import Image
 
 from app.scenarios import SCENARIOS
 from app.ui import CAMERA_LOOK_AT, CAMERA_POSITION
-from tests.webapp_helpers import rrd_contents, start_app, wait_until
+from tests.webapp_helpers import rrd_contents, start_app
+from tests.webapp_helpers import wait_until as _wait_until
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = [
@@ -27,7 +29,11 @@ pytestmark = [
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]  # fmt: skip
-TIMEOUT_MS = 20_000
+# Headless Chromium renders with SwiftShader on the CPU: on a 2-core machine it and the server's 1 kHz loop take
+# both cores, and the page then answers in seconds (7 s for the first query after a camera move, measured), so
+# the page's waits are generous; none of them is a performance claim.
+TIMEOUT_MS = 60_000
+wait_until = functools.partial(_wait_until, timeout=30.0)
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +98,7 @@ def pick(page, label: str, option: str) -> None:
     for _ in range(3):
         page.get_by_role("combobox", name=label).click()
         try:
-            page.get_by_role("option", name=option, exact=True).click(timeout=6_000)
+            page.get_by_role("option", name=option, exact=True).click(timeout=15_000)
             return
         except PlaywrightTimeout:
             page.keyboard.press("Escape")
