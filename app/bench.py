@@ -254,8 +254,8 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print, 
     params = Params()
     session = Session(get_scenario("paper"))
     result: dict = {
-        "machine": {"cpus": os.cpu_count(), "load_average_1m": os.getloadavg()[0], "python": platform.python_version(),
-                    "platform": platform.platform()},
+        "machine": {"cpus": os.cpu_count(), "cpu_model": cpu_model(), "load_average_1m": os.getloadavg()[0],
+                    "python": platform.python_version(), "platform": platform.platform()},
         "config": {"states": n_states, "repeat": repeat, "closed_loop_s": closed_loop_s},
         "states": {"count": len(states), "cbf_active": sum(s.cbf_active for s in states),
                    "passivity_active": sum(s.passivity_active for s in states)},
@@ -284,13 +284,24 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print, 
     return result
 
 
+def cpu_model() -> str:
+    """The host's CPU model as the OS names it (speed figures are only comparable on the same one)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def format_table(r: dict) -> str:
     """The human-readable table of a bench result."""
     lines = [
         f"passivity-cbf bench: {r['states']['count']} states along the paper trajectory (ECBF active on "
         f"{r['states']['cbf_active']}, V̇ row active on {r['states']['passivity_active']}), {r['config']['repeat']} "
         f"passes; load average {r['machine']['load_average_1m']:.2f} → {r['machine']['load_average_1m_end']:.2f} "
-        f"on {r['machine']['cpus']} CPUs",
+        f"on {r['machine']['cpus']} CPUs ({r['machine'].get('cpu_model', 'unknown CPU')})",
         "",
         f"{'per step, µs':<22}{'median':>8}{'p90':>8}{'p99':>8}{'max':>8}   {'terms':>6}{'build':>7}{'solve':>7}"
         f"{'rest':>6}   {'× floor':>7}",

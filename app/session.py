@@ -30,7 +30,7 @@ from controllers import (
     reference_input,
 )  # fmt: skip
 from controllers.base import Controller
-from controllers.observer import DisturbanceFilter
+from controllers.observer import DisturbanceFilter, tool_force
 from controllers.sampling import sampling_margin
 
 from .drag import Spring
@@ -94,14 +94,15 @@ class Tick(NamedTuple):
         """The estimated external force at the tool, J̄ᵀτ̂ (linear part, world frame, N): for τ_ext = Jᵀ F, exactly F."""
         if self.tau_ext_estimate is None:
             return np.zeros(3)
-        return self.terms.Jbar[:, :3].T @ self.tau_ext_estimate
+        return tool_force(self.terms, self.tau_ext_estimate)
 
     @property
     def external_force_estimate_error(self) -> float:
         """‖J̄ᵀ(τ̂ − τ̄)‖ (linear part, N) with τ̄ = `tau_ext_ideal`: the estimate's error beyond its designed lag."""
         if self.tau_ext_estimate is None or self.tau_ext_ideal is None:
             return 0.0
-        return float(np.linalg.norm(self.terms.Jbar[:, :3].T @ (self.tau_ext_estimate - self.tau_ext_ideal)))
+        error = tool_force(self.terms, self.tau_ext_estimate - self.tau_ext_ideal)
+        return math.sqrt(error.dot(error))
 
     @property
     def q(self) -> np.ndarray:
@@ -326,7 +327,7 @@ class Session:
             self.reference = ref.integrate(command.u_r, self.dt)
             self.ledger.supply(terms, ref.xi, self.reference.xi, self.sim.external, self.sim.timestep)
             q_next, v_next = self.sim.state()
-            self._track_ideal_estimate(terms, v_next, params.observer_gain)
+            self._ideal.step_unmodelled(terms, v_next, self.sim.applied, self.dt, params.observer_gain)
             xi_r = self.reference.xi
             speed_limit = MAX_TRANSIENT_SPEED if disturbed else MAX_JOINT_SPEED
             if instability is not None:
@@ -344,8 +345,3 @@ class Session:
         )  # fmt: skip
         self.time += self.dt
         return tick
-
-    def _track_ideal_estimate(self, terms: Terms, v_next: np.ndarray, gain: float) -> None:
-        """Advance `Tick.tau_ext_ideal` over the tick just simulated: the unmodelled torque the plant's own motion
-        shows, M (v_next − v)/dt + C v + g − τ_applied, through the observer's own filter."""
-        self._ideal.step(terms.M @ ((v_next - terms.v) / self.dt) + terms.nle - self.sim.applied, self.dt, gain)

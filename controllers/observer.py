@@ -41,13 +41,19 @@ class DisturbanceFilter:
         self.reset()
 
     def reset(self) -> None:
-        self.value = np.zeros(self.n)  # r: the filtered signal at the last sample
-        self.rate = np.zeros(self.n)  # ρ: its rate of change, per s
+        self.state = np.zeros((2, self.n))  # r, the filtered signal at the last sample, and ρ, its rate per s
         self.prediction = np.zeros(self.n)  # r + ρ dt: the estimate for the coming period
 
     def step(self, sample: np.ndarray, dt: float, gain: float) -> np.ndarray:
         """Take one sample (the signal over the period just ended) and return the prediction for the next one."""
-        self.value, self.rate, self.prediction = _filter_step(self.value, self.rate, sample, dt, min(gain * dt, 1.0))
+        self.prediction = _filter_step(self.state, sample, dt, min(gain * dt, 1.0))
+        return self.prediction
+
+    def step_unmodelled(self, terms: Terms, v_next: np.ndarray, tau: np.ndarray, dt: float, gain: float) -> np.ndarray:
+        """`step` with the sample M (v_next − v)/dt + C v + g − τ: the torque the model does not explain over a
+        period that went from the terms' state to v_next under τ (what an ideal observer would read)."""
+        self.prediction = _unmodelled_step(terms.packed, terms.layout.dtype, v_next, tau, self.state, dt,
+                                           min(gain * dt, 1.0))  # fmt: skip
         return self.prediction
 
 
@@ -67,42 +73,64 @@ class MomentumObserver:
     def reset(self) -> None:
         """Start again at the next update (τ̂ = 0 there): after a reset of the arm or a jump of its state."""
         self._started = False
-        self._momentum = np.zeros(self.nv)  # p at the previous tick
-        self._drift = np.zeros(self.nv)  # Cᵀ v − g at the previous tick
+        self._previous = np.zeros((2, self.nv))  # p and Cᵀ v − g at the previous tick
         self.filter.reset()
 
     def update(self, terms: Terms, tau_applied: np.ndarray, dt: float, gain: float) -> np.ndarray:
         """τ̂_ext at this tick, given the torque the motors applied since the previous update (N·m), the period
         dt (s) and K_O (1/s)."""
-        p, drift = _momentum(terms.packed, terms.layout.dtype)
-        if not self._started:
-            self._started = True
-        else:
-            self.filter.step(_residual(p, self._momentum, self._drift, tau_applied, dt), dt, gain)
-        self._momentum, self._drift = p, drift
-        return self.filter.prediction
+        f = self.filter
+        f.prediction = _observe(terms.packed, terms.layout.dtype, self._previous, tau_applied, f.state, dt,
+                                min(gain * dt, 1.0), self._started)  # fmt: skip
+        self._started = True
+        return f.prediction
+
+
+def tool_force(terms: Terms, tau: np.ndarray) -> np.ndarray:
+    """The force at the tool that a joint torque τ stands for, J̄ᵀτ (linear part, N): for τ = Jᵀ F, exactly F."""
+    return _tool_force(terms.packed, terms.layout.dtype, tau)
 
 
 @kernel
-def _momentum(packed, layout):  # noqa: ANN001, ANN202
-    """p = M v and Cᵀ v − g at the terms' state."""
+def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN001, ANN202
+    """One observer update in place: the residual e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1} filtered
+    (skipped at the first update, which only records p and Cᵀ v − g); returns the new prediction."""
     t = packed.view(layout)[0]
-    return t.M @ t.v, t.C.T @ t.v - t.g
+    p = t.M @ t.v
+    drift = t.C.T @ t.v - t.g
+    if started:
+        prediction = _filter_step(state, (p - previous[0]) / dt - (tau + previous[1]), dt, k)
+    else:
+        prediction = state[0] + state[1] * dt
+    previous[0] = p
+    previous[1] = drift
+    return prediction
 
 
 @kernel
-def _residual(p, p_prev, drift_prev, tau, dt):  # noqa: ANN001, ANN202
-    """e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1}: τ_ext over the period just ended."""
-    return (p - p_prev) / dt - (tau + drift_prev)
+def _unmodelled_step(packed, layout, v_next, tau, state, dt, k):  # noqa: ANN001, ANN202
+    """`_filter_step` of M (v_next − v)/dt + C v + g − τ at the terms' state."""
+    t = packed.view(layout)[0]
+    return _filter_step(state, t.M @ ((v_next - t.v) / dt) + t.nle - tau, dt, k)
 
 
 @kernel
-def _filter_step(value, rate, sample, dt, k):  # noqa: ANN001, ANN202
-    """One α-β step with both poles at 1 − k; returns the new value, rate and one-period prediction."""
+def _filter_step(state, sample, dt, k):  # noqa: ANN001, ANN202
+    """One α-β step with both poles at 1 − k on state = (value, rate), in place; returns the one-period prediction
+    as a new array."""
     lam = 1.0 - k
     alpha, beta = 1.0 - lam * lam, k * k
-    predicted = value + rate * dt
+    predicted = state[0] + state[1] * dt
     innovation = sample - predicted
-    value = predicted + alpha * innovation
-    rate = rate + (beta / dt) * innovation
-    return value, rate, value + rate * dt
+    state[0] = predicted + alpha * innovation
+    state[1] = state[1] + (beta / dt) * innovation
+    return state[0] + state[1] * dt
+
+
+@kernel
+def _tool_force(packed, layout, tau):  # noqa: ANN001, ANN202
+    t = packed.view(layout)[0]
+    force = np.zeros(3)
+    for j in range(tau.shape[0]):
+        force += t.Jbar[j, :3] * tau[j]
+    return force

@@ -26,6 +26,7 @@ def test_bench_json_fields(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     r = json.loads(out.read_text())
     assert r["states"]["count"] == 12 and 0 <= r["states"]["cbf_active"] <= 12
+    assert r["machine"]["cpu_model"] and r["machine"]["cpu_model"] in result.stdout  # figures quote their host
     assert set(r["floor"]["pinocchio_us"]) == STATS and set(r["floor"]["piqp_us"]) == STATS
     assert r["floor"]["median_sum_us"] > 0
     assert set(r["controllers"]) == set(CONTROLLER_NAMES)
