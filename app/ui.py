@@ -70,11 +70,12 @@ SLIDERS = (
                     "set shrinks to a few postures around it; q₀'s μ is 0.039, so above that the arm first climbs "
                     "into the safe set)"),  # fmt: skip
     SliderSpec("w1 (log₁₀)", "w1", -2.0, 0.0, 0.1, log=True,
-               hint="weight of ‖u_r − u_nom‖² (proposed); at most 1 (with w2 ≥ 1, the reference is never dearer than "
-                    "the arm): where it was dearer the V̇ row was met with the arm's acceleration, which alternated "
-                    "from tick to tick (±5000 rad/s² on the wrist at w1/w2 = 10⁴, V rising 2e-4 J a tick at 10)"),  # fmt: skip
-    SliderSpec("w2 (log₁₀)", "w2", 0.0, 3.0, 0.1, log=True,
-               hint="weight of the arm's correction to eq. 9 (task residual and null-space motion); at least 1 (see w1)"),
+               hint="weight of ‖u_r − u_nom‖² (proposed); at most 1, so that with w2 ≥ 10 the reference stays cheaper "
+                    "than the arm: where it was dearer the V̇ row was met with the arm's acceleration, alternating from "
+                    "tick to tick (±5000 rad/s² on the wrist at w1/w2 = 10⁴), and the sampled loop created energy "
+                    "(0.08 J at w1 = w2 = 1 with kp_ref 20, against ≤ 2 mJ at w2 ≥ 10; README, robustness)"),  # fmt: skip
+    SliderSpec("w2 (log₁₀)", "w2", 1.0, 3.0, 0.1, log=True,
+               hint="weight of the arm's correction to eq. 9 (task residual and null-space motion); at least 10 (see w1)"),
     SliderSpec("kp_ref", "kp_ref", 0.5, 20.0, 0.5,
                hint="reference PD stiffness K_P^ref, 1/s²; the reference's speed stays within 1.5 m/s and 3 rad/s"),
     SliderSpec("kd_ref", "kd_ref", 0.5, 20.0, 0.5,

@@ -64,16 +64,16 @@ def test_the_overhead_spring_supplies_what_the_ledger_sees() -> None:
 def test_the_issues_w1_corner_is_bounded() -> None:
     """w₁ = 10³ on `paper` diverged at 0.54 s: with u_r dear the μ and V̇ rows were bought with (nearly free)
     null-space acceleration. Now the correction is priced in the floored inertia metric and every joint's speed is
-    a barrier. (The page now stops at w₁ = 1: at this ratio the loop still creates energy, ~0.02 J; README.)"""
+    a barrier. (The page now stops at w₁ = 1 and w₂ ≥ 10: at this ratio the loop still creates energy, ~0.02 J; README.)"""
     s = execute(RunSpec(scenario="paper", duration=4.0, w1=1000.0))
     assert not s["diverged"] and s["qp_failures"] == 0 and s["max_joint_speed"] <= 20.0
     assert s["steps_vdot_positive"] == 0 and s["min_mu"] >= 0.98 * s["epsilon"]
 
 
 @pytest.mark.parametrize("changes", [
-    {"w1": 1.0, "w2": 1.0, "kp_ref": 20.0, "kd_ref": 0.5, "epsilon": 0.06},  # the page's corners
+    {"w1": 1.0, "w2": 10.0, "kp_ref": 20.0, "kd_ref": 0.5, "epsilon": 0.06},  # the page's corners
     {"w1": 0.01, "w2": 1000.0, "kp_ref": 20.0, "kd_ref": 0.5, "epsilon": 0.005},
-], ids=["w1/w2=1 kp20 kd0.5 eps=0.06", "w1/w2=1e-5 kp20 kd0.5 eps=0.005"])  # fmt: skip
+], ids=["w1/w2=0.1 kp20 kd0.5 eps=0.06", "w1/w2=1e-5 kp20 kd0.5 eps=0.005"])  # fmt: skip
 def test_slider_corners_on_paper(changes: dict) -> None:
     """A lightly damped reference PD (K_P^ref = 20, K_D^ref = 0.5) swung the joints past 50 rad/s: the reference
     now has a speed limit, and every joint's speed is a barrier."""
