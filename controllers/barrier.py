@@ -80,14 +80,21 @@ def reachable(Minv, a, bias, tau_max):  # noqa: ANN001, ANN201
 
 
 @kernel
-def plant_row(t, a, b, tau_ext, tau_max):  # noqa: ANN001, ANN201
+def plant_row(t, a, b, qdd_ext, bias, tau_max):  # noqa: ANN001, ANN201
     """a·q̈_plant ≥ b as a row on the command, G q̈ ≤ h with G = −a: b capped at what the motors reach, then
-    shifted by the estimated external torque (q̈_plant = q̈ + M⁻¹τ̂). Returns G's row, h and whether it was capped."""
-    top = reachable(t.Minv, a, t.nle - tau_ext, tau_max)
+    shifted by the estimated external torque's acceleration qdd_ext = M⁻¹τ̂ (q̈_plant = q̈ + qdd_ext; bias =
+    C v + g − τ̂, both computed once per block by `external`). Returns G's row, h and whether it was capped."""
+    top = reachable(t.Minv, a, bias, tau_max)
     capped = b > top
     if capped:
         b = top
-    return -a, -(b - a @ (t.Minv @ tau_ext)), capped
+    return -a, -(b - a @ qdd_ext), capped
+
+
+@kernel
+def external(t, tau_ext):  # noqa: ANN001, ANN201
+    """M⁻¹τ̂ and C v + g − τ̂: what every plant row of a block needs of the estimated external torque."""
+    return t.Minv @ tau_ext, t.nle - tau_ext
 
 
 @kernel
@@ -95,7 +102,9 @@ def manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, tau_ext, tau
     """The ECBF on μ as one row G q̈ ≤ h (observer-shifted, capped at `tau_max`); whether it was capped; μ − ε."""
     t = packed.view(layout)[0]
     barrier = t.mu - epsilon
-    g_row, h_row, capped = plant_row(t, t.J_mu, -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot, tau_ext, tau_max)
+    qdd_ext, bias = external(t, tau_ext)
+    g_row, h_row, capped = plant_row(t, t.J_mu, -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot, qdd_ext, bias,
+                                     tau_max)  # fmt: skip
     G = np.empty((1, t.J_mu.shape[0]))
     G[0] = g_row
     h = np.empty(1)
@@ -125,14 +134,15 @@ def joint_range_barrier(packed, layout, lower, upper, margin, alpha1, alpha2, ta
     h = np.empty(2 * len(limited))
     any_capped = False
     e = np.zeros(nv)
+    qdd_ext, bias = external(t, tau_ext)
     for k, i in enumerate(limited):
         e[:] = 0.0
         e[i] = 1.0  # q̈_i ≥ b_lo
-        G[2 * k], h[2 * k], c_lo = plant_row(t, e, -alpha1 * (q[i] - lower[i] - margin) - alpha2 * v[i], tau_ext,
-                                             tau_max)  # fmt: skip
+        G[2 * k], h[2 * k], c_lo = plant_row(t, e, -alpha1 * (q[i] - lower[i] - margin) - alpha2 * v[i], qdd_ext,
+                                             bias, tau_max)  # fmt: skip
         e[i] = -1.0  # −q̈_i ≥ b_hi
         G[2 * k + 1], h[2 * k + 1], c_hi = plant_row(t, e, -alpha1 * (upper[i] - margin - q[i]) + alpha2 * v[i],
-                                                     tau_ext, tau_max)  # fmt: skip
+                                                     qdd_ext, bias, tau_max)  # fmt: skip
         any_capped = any_capped or c_lo or c_hi
     return G, h, any_capped
 
@@ -147,11 +157,12 @@ def joint_speed_barrier(packed, layout, max_speed, gain, tau_ext, tau_max):  # n
     h = np.empty(nv)
     e = np.zeros(nv)
     any_capped = False
+    qdd_ext, bias = external(t, tau_ext)
     for i in range(nv):
         v = t.v[i]
         e[:] = 0.0
         e[i] = -v  # −v_i q̈_i ≥ −½ γ (v_max² − v_i²)
-        G[i], h[i], capped = plant_row(t, e, -0.5 * gain * (max_speed * max_speed - v * v), tau_ext, tau_max)
+        G[i], h[i], capped = plant_row(t, e, -0.5 * gain * (max_speed * max_speed - v * v), qdd_ext, bias, tau_max)
         any_capped = any_capped or capped
     return G, h, any_capped
 

@@ -88,11 +88,6 @@ def reference_input(ref: ReferenceState, goal: Goal, params: Params) -> np.ndarr
     return _limited_input(ref.xi, u, params.ref_max_speed, params.ref_max_rate, params.ref_speed_gain)
 
 
-def limited_input(ref: ReferenceState, u: np.ndarray, max_speed: float, max_rate: float, gain: float) -> np.ndarray:
-    """u projected onto the reference's speed-limit rows (m/s, rad/s, 1/s; see the module docstring)."""
-    return _limited_input(ref.xi, u, max_speed, max_rate, gain)
-
-
 @kernel
 def _limited_input(xi, u, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
     out = u.copy()

@@ -107,7 +107,7 @@ class TaskQP(Controller):
         self.recovery_posture = np.array(recovery_posture, dtype=float)
         self._params: Params | None = None
         self._gains = np.empty(len(_GAINS))
-        self._cap = self.actuator_limits.copy()
+        self._cap = np.empty(nv)  # barrier_torque_share × actuator_limits, set with the gains
         self.reset()
 
     def reset(self) -> None:
