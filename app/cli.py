@@ -17,7 +17,7 @@ from controllers import CONTROLLER_NAMES, Params
 
 from .plant import TORQUE_LIMIT_SETS, PlantOptions
 from .scenarios import SCENARIOS
-from .usage import DEFAULT_RERUN_MEMORY, UsageError, check_writable, fail
+from .usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_writable, fail
 from .warmup import ensure_compiled
 
 if TYPE_CHECKING:
@@ -73,13 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--no-rerun", action="store_true", help="no live Rerun stream or viewer")
     serve.add_argument("--rerun-memory", default=DEFAULT_RERUN_MEMORY, metavar="SIZE",
                        help="history the Rerun proxy keeps for late viewers, e.g. 100MB, 1GiB, 5%% of RAM "
-                            "(default %(default)s, ~5 min; newest data is sent first)")
+                            "(default %(default)s, ~6 min; newest data is sent first)")
     serve.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
     serve.add_argument("--controller", choices=CONTROLLER_NAMES, default="proposed")
     serve.add_argument("--recordings-dir", type=Path, default=Path("recordings"))
     serve.add_argument("--control-rate", type=_finite, default=1000.0, help="control rate, Hz (default 1000)")
-    serve.add_argument("--live-every", type=int, default=2, choices=range(1, 101), metavar="N",
-                       help="stream every Nth tick live to Rerun (default 2; recordings keep every tick)")
+    serve.add_argument("--live-every", type=int, default=DEFAULT_LIVE_EVERY, choices=range(1, 101), metavar="N",
+                       help="stream every Nth tick live to Rerun (default %(default)s; recordings keep every tick)")
 
     from .sweep.command import add_parser as add_sweep_parser
 

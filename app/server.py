@@ -25,7 +25,7 @@ from .scenarios import get_scenario
 from .session import Session
 from .telemetry import LiveTelemetry, RerunServer, live_recording
 from .ui import ControlPanel
-from .usage import DEFAULT_RERUN_MEMORY, UsageError, check_memory_limit, check_positive, fail
+from .usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_memory_limit, check_positive, fail
 from .warmup import ensure_compiled
 
 
@@ -43,7 +43,7 @@ class ServeOptions:
     controller: str = "proposed"
     recordings_dir: Path = Path("recordings")
     control_rate: float = 1000.0
-    live_every: int = 2  # live stream decimation (the recording keeps every tick)
+    live_every: int = DEFAULT_LIVE_EVERY  # live stream decimation (the recording keeps every tick)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> ServeOptions:

@@ -33,6 +33,7 @@ import rerun_cli
 from .handover import BoundedQueue
 from .live_loop import Event
 from .session import Tick
+from .usage import DEFAULT_LIVE_EVERY
 
 APP_ID = "passivity_cbf"
 TIMELINE = "sim_time"
@@ -271,12 +272,12 @@ class LiveTelemetry:
     `start_recording` / `stop_recording` (which any thread may call).
     """
 
-    def __init__(self, source: BoundedQueue, live: rr.RecordingStream | None, *, live_every: int = 2,
+    def __init__(self, source: BoundedQueue, live: rr.RecordingStream | None, *, live_every: int = DEFAULT_LIVE_EVERY,
                  block: int = 100, period_s: float = 0.05) -> None:  # fmt: skip
         self.source = source
         self.live = live
         self.period_s = period_s
-        self._live_buffer = TickBuffer(block=block // 2, every=live_every)  # 0.1 s a block at live_every 2
+        self._live_buffer = TickBuffer(block=max(1, block // live_every), every=live_every)  # 0.1 s a block at 1 kHz
         self._rec_buffer = TickBuffer(block=10 * block)  # 1 s a chunk: a file's index grows with its chunks
         self._recording: _Recording | None = None
         self._clock = 0.0

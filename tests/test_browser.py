@@ -131,6 +131,29 @@ def colour_pixels(image: np.ndarray, rgb: tuple[int, int, int], tol: int = 30) -
     return int((np.abs(image - np.array(rgb)).max(axis=-1) < tol).sum())
 
 
+# First in the module: the viewer ingests the proxy's whole history before it draws, and on this machine class
+# (software WebGL) that took ~45 s after 10 min of serving (app/usage.py). This test is about drawing the stream.
+def test_rerun_viewer_draws_the_live_stream(served, browser) -> None:
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    page = browser.new_page()
+    page.goto(served.rerun_url)
+    greens: list[int] = []
+
+    def drawn() -> bool:
+        text = page.locator("body").inner_text()
+        assert "Rerun has crashed" not in text and "An error occurred during loading" not in text
+        try:
+            image = screenshot(page)
+        except PlaywrightTimeout:  # a loaded machine: the viewer's canvas was busy; try again
+            return False
+        greens.append(colour_pixels(image, (40, 170, 90)))  # the μ series' colour
+        return greens[-1] > 200 and colour_pixels(image, (66, 135, 245)) > 200  # and V's
+
+    wait_until(drawn, timeout=90, what=lambda: f"the viewer to draw μ and V (green pixel counts {greens})")
+    page.close()
+
+
 def test_page_controls_follow_the_server(served, page, tmp_path: Path) -> None:
     app = served
 
@@ -138,7 +161,7 @@ def test_page_controls_follow_the_server(served, page, tmp_path: Path) -> None:
     wait_until(lambda: app.loop.latest.command.mu < 1.1 * app.loop.params.epsilon, timeout=30, what="μ → ε")
     counts = []
     wait_until(lambda: counts.append(arm_pixels(screenshot(page))) or counts[-1] > 1500, timeout=60,
-               what=f"the arm on screen (arm pixel counts {counts})")  # fmt: skip
+               what=lambda: f"the arm on screen (arm pixel counts {counts})")  # fmt: skip
     page.evaluate("() => document.querySelectorAll('canvas').forEach(c => c.style.visibility = 'hidden')")
     assert arm_pixels(screenshot(page)) < 300  # negative control: the same page without its 3-D canvas
     page.evaluate("() => document.querySelectorAll('canvas').forEach(c => c.style.visibility = '')")
@@ -201,25 +224,3 @@ def test_two_tabs_share_one_simulation_and_a_closed_tab_leaves_it_healthy(served
     download.value.save_as(saved)
     assert rrd_contents(saved)[0]["/plots/mu"] > 100
     second.close()
-
-
-def test_rerun_viewer_draws_the_live_stream(served, browser) -> None:
-    from playwright.sync_api import TimeoutError as PlaywrightTimeout
-
-    page = browser.new_page()
-    page.goto(served.rerun_url)
-    greens: list[int] = []
-
-    def drawn() -> bool:
-        text = page.locator("body").inner_text()
-        assert "Rerun has crashed" not in text and "An error occurred during loading" not in text
-        try:
-            image = screenshot(page)
-        except PlaywrightTimeout:  # a loaded machine: the viewer's canvas was busy; try again
-            return False
-        greens.append(colour_pixels(image, (40, 170, 90)))  # the μ series' colour
-        return greens[-1] > 200 and colour_pixels(image, (66, 135, 245)) > 200  # and V's
-
-    wait_until(drawn, timeout=90, what=f"the viewer to draw μ and V (green pixel counts {greens})")
-    page.close()
-

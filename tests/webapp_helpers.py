@@ -19,15 +19,17 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def wait_until(predicate: Callable[[], object], timeout: float = 10.0, what: str = "condition") -> object:
-    """Poll `predicate` until it is truthy; AssertionError naming `what` after `timeout` s."""
+def wait_until(predicate: Callable[[], object], timeout: float = 10.0,
+               what: str | Callable[[], str] = "condition") -> object:
+    """Poll `predicate` until it is truthy; AssertionError naming `what` (or what it returns then) after
+    `timeout` s."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = predicate()
         if value:
             return value
         time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    raise AssertionError(f"timed out after {timeout} s waiting for {what() if callable(what) else what}")
 
 
 def start_app(recordings: Path, *, rerun: bool = False, **options) -> App:
