@@ -1,6 +1,6 @@
 """The proposed QP (paper eq. 13): the reference input u_r is a decision variable.
 
-    min_{q̈, u_r}  w₁ ‖u_r − u_nom‖² + w₂ ‖q̈ − q̈₉(u_r)‖²_{M + I_a}        (q̈₉: eq. 9's acceleration)
+    min_{q̈, u_r}  w₁ ‖u_r − u_nom‖² + w₂ ‖q̈ − q̈₉(u_r)‖²_M                (q̈₉: eq. 9's acceleration)
     s.t.          J_μ q̈_p ≥ −J̇_μ v − α₁ h − α₂ ḣ                      (manipulability ECBF)
                   joint-range ECBFs, joint-speed CBFs (on q̈_p = q̈ + M⁻¹τ̂)
                   V̇(q̈, u_r) ≤ 0                                      (passivity)

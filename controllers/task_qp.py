@@ -12,10 +12,19 @@ Equivalence with eq. 9. Both blocks vanish at (q̈₉(u_nom), u_nom): whenever e
 returns it exactly, whatever the metric. A regulariser over all joints, w_q ‖q̈ + K_q v‖², instead traded against
 the task and moved τ by ~9 % with every row slack.
 
-The metric: Gauss's least constraint, floored. Task and null-space parts are M-orthogonal,
-‖Δq̈‖²_M = ‖J Δq̈‖²_Λ + ‖N_a Δq̈‖²_M = ‖Δτ‖²_{M⁻¹}: with I_a = 0 the first block is the task residual in the task
-inertia's metric, rᵀ Λ⁻¹ r, plus the null-space motion in the joint inertia's, and a correction a row forces
-costs the same per unit of inertia in every direction. Measured, against the alternatives:
+The metric: Gauss's least constraint. Task and null-space parts are M-orthogonal,
+‖Δq̈‖²_M = ‖J Δq̈‖²_Λ + ‖N_a Δq̈‖²_M = ‖Δτ‖²_{M⁻¹}: the first block is the task residual in the task inertia's
+metric, rᵀ Λ⁻¹ r, plus the null-space motion in the joint inertia's, and a correction a row forces costs the
+same per unit of inertia in every direction. Why exactly M. A binding row a·q̈_plant ≥ b predicts the plant's
+acceleration as q̈ + M⁻¹τ̂, with τ̂ from the last period; a payload makes the plant heavier than the model
+(M_p = M + ΔM, ΔM ⪰ 0), so it answers a change of command Δτ with M_p⁻¹Δτ, not M⁻¹Δτ, and the observer
+reports the difference one period later. With the metric M the QP moves the active rows' q̈ along M⁻¹Gᵀ, and
+that error loop's matrix is I − (G M_p⁻¹ Gᵀ)(G M⁻¹ Gᵀ)⁻¹, whose eigenvalues lie in [0, 1) for any payload:
+the mismatch dies out. Any other metric W breaks that (G (M⁻¹ − M_p⁻¹) M W⁻¹ Gᵀ (G W⁻¹ Gᵀ)⁻¹ can exceed 1).
+Measured: with I_a = 0.01 kg·m² added to M's wrist diagonal (M₇₇ ≈ 6e-4 kg·m²), a 120 N drag on an arm
+carrying 2.5 kg sent 3 of 30 runs past 20 rad/s (131 rad/s, 5.8e3 N·m: a joint-speed row predicted +205
+rad/s² for joint 5 while the plant did −1750) and one 4 kg run to 23 rad/s; with M, 200/200 and 0/200 (README).
+The alternatives measured worse too:
 - ‖r‖² in N and N·m weighs angular errors by the angular Λ, ~4 orders of magnitude below the linear one; where
   a row bound, the QP bought it with wrist accelerations of ~1000 rad/s² alternating from tick to tick (V rose
   8e-4 J per step on `paper` while its model V̇ stayed ≤ 0). ‖Λ⁻¹ r‖² (m/s², rad/s²) made the wrist as dear as
@@ -24,10 +33,7 @@ costs the same per unit of inertia in every direction. Measured, against the alt
   the V̇ row bound together (w₁ = 10³ on `paper`, a push at the barrier) the QP met them with null-space
   accelerations of 10³ rad/s², and the null-space kinetic energy, which V does not contain, went from 0.002 to
   6 J in 40 ms before the arm blew up.
-- Pure Gauss leaves the last joint nearly free (M₇₇ ≈ 6e-4 kg·m²): with the reference dear (w₁/w₂ ≥ 10³) the
-  V̇ row was met with ±5000 rad/s² on joint 7, alternating tick to tick. I_a (`metric_armature`, 0.01 kg·m², a
-  virtual rotor inertia on every joint's diagonal) floors each joint's cost; it changes nothing where the
-  rows are slack and the shoulder's share (M₁₁ ~ 0.5) little.
+`metric_armature` (I_a, kg·m² on every joint's diagonal, default 0) remains as a knob for such studies.
 
 Rows, each a term returning (G, h) that the builder stacks (`barrier.py`; q̈_plant = q̈ + M⁻¹τ̂ with τ̂ the
 observer's estimate of the external torque, demands capped at what the motors deliver):

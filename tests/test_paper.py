@@ -39,7 +39,7 @@ def test_damped_ls_loses_passivity() -> None:
 def test_standard_qp_loses_passivity() -> None:
     s = run("standard_qp")
     assert s["steps_vdot_positive"] > 0 and s["max_vdot"] > 1e-6
-    assert s["steps_mu_below_eps"] == 0  # μ ≥ ε holds ...
+    assert s["min_mu"] >= 0.98 * s["epsilon"]  # μ ≥ ε holds (to the proposed test's tolerance: sampled data) ...
     assert s["v_end"] > 10 * s["v_start"]  # ... while the energy it injects builds up (V grows ~140-fold)
 
 

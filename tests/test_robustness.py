@@ -3,7 +3,7 @@ one seeded closed-loop case per root cause the issue measured (the wide study is
 
 Each case failed on main 3ad86d2: the payload ran away (joint speed, 0.97–1.95 s), the pushes at the barrier
 reached 10⁴ N·m and 10² rad/s, the overhead spring supplied a ledger L of 80 J, w₁ = 10³ diverged at 0.54 s on
-`paper`, K_P^ref = 20 with K_D^ref = 0.5 swung the joints past 50 rad/s."""
+`paper`, K_P^ref = 20 with K_D^ref = 0.5 swung the joints past 50 rad/s. The loaded drag failed on 77fb972."""
 
 from __future__ import annotations
 
@@ -40,6 +40,19 @@ def test_a_payload_no_longer_runs_away(scenario: str, kg: float) -> None:
     assert s["mu_settled_after_s"] <= 0.5 and s["steps_vdot_positive"] == 0
 
 
+def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
+    """Root cause: with 0.01 kg·m² added to the QP's metric (the wrist's M₇₇ is 6e-4) the loop from a binding
+    row's plant prediction through the observer's one-period-old τ̂ could exceed unit gain once a payload made
+    the plant heavier than the model. A 120 N drag on an arm carrying 2.5 kg (the review sweep's seed 9090)
+    reached 131 rad/s and 5.8e3 N·m; in Gauss's metric M that loop contracts for any payload (task_qp)."""
+    drag = Drag(0.75, (0.026783340299665084, -0.017080907463574664, 0.29831341787223237), 120.0, 0.3, 1.0)
+    s = execute(RunSpec(scenario="reachable", duration=3.0, payload_kg=2.5, drags=(drag,),
+                        goal_position=(-1.3895221530087676, -0.5263726485871374, 0.525132617279847),
+                        goal_rpy=(np.pi, 0.0, -3.0572041091713693)))  # fmt: skip
+    assert_robust(s, passive=False)
+    assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
+
+
 @pytest.mark.parametrize("k", range(3))
 def test_pushes_at_the_barrier_are_felt_and_survived(k: int) -> None:
     """Root cause: the rows did not know the push and their demands were capped in rad/s², so a push toward the
@@ -64,7 +77,7 @@ def test_the_overhead_spring_supplies_what_the_ledger_sees() -> None:
 def test_the_issues_w1_corner_is_bounded() -> None:
     """w₁ = 10³ on `paper` diverged at 0.54 s: with u_r dear the μ and V̇ rows were bought with (nearly free)
     null-space acceleration. Now the correction is priced in the floored inertia metric and every joint's speed is
-    a barrier. (The page now stops at w₁ = 1 and w₂ ≥ 10: at this ratio the loop still creates energy, ~0.02 J; README.)"""
+    a barrier. (The page now stops at w₁ = 1 and w₂ ≥ 10: at this ratio the loop still creates energy, ~0.06 J; README.)"""
     s = execute(RunSpec(scenario="paper", duration=4.0, w1=1000.0))
     assert not s["diverged"] and s["qp_failures"] == 0 and s["max_joint_speed"] <= 20.0
     assert s["steps_vdot_positive"] == 0 and s["min_mu"] >= 0.98 * s["epsilon"]
