@@ -73,7 +73,7 @@ import numpy as np
 
 from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
-from .base import Controller, Decision, inverse_dynamics, unsolved
+from .base import Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
 from .jit import kernel
 from .linalg import a_bt, cholesky
 from .params import Params
@@ -141,7 +141,8 @@ class TaskQP(Controller):
         # lost directions, makes eq. 9's forces explode).
         self.recovering = (self.recovering or degenerate) and terms.mu < params.epsilon
         if self.recovering:
-            return recovery_step(terms, reference, params, self.recovery_posture)
+            return recovery_step(terms, reference, params, self.recovery_posture,
+                                 self.actuator_limits if self.torque_rows else None)  # fmt: skip
         relaxed = capped
         qp = self.solver.solve_least_squares(qp_data)
         if qp.status in ("primal_infeasible", "max_iter_reached"):
@@ -158,15 +159,21 @@ class TaskQP(Controller):
                         speed_active)  # fmt: skip
 
 
-def recovery_step(terms: Terms, reference: ReferenceState, params: Params, posture: np.ndarray) -> Decision:
+def recovery_step(terms: Terms, reference: ReferenceState, params: Params, posture: np.ndarray,
+                  tau_max: np.ndarray | None = None) -> Decision:  # fmt: skip
     """Leave a degenerate singularity: q̈ = −k_p (q − q_rec) − k_d v toward a well-conditioned posture (well
     posed for any J), while the reference is drawn onto the tool, u_r = −K (X_r ⊖ X) − D (ξ_r − ξ) with the
-    same gains, so that V is small when the QP takes over. A relaxed step: no task guarantee holds on it."""
+    same gains, so that V is small when the QP takes over. A relaxed step: no task guarantee holds on it.
+    With `tau_max` (the torque rows on) τ is clipped to the motors' box and q̈ is the model's answer to it: a
+    push beyond the motors that left μ degenerate otherwise made this law ask for 1.5e3 N·m."""
     kp, kd = params.recovery_kp, params.recovery_kd
     qdd = -kp * (terms.q - posture) - kd * terms.v
     u_r = nominal_input(reference, Goal(R=terms.R, p=terms.p), kp, kd) + kd * terms.xi
     err = task_error(terms, reference, params)
     tau = inverse_dynamics(terms, qdd)
+    if tau_max is not None:
+        tau = np.clip(tau, -tau_max, tau_max)
+        qdd = forward_dynamics(terms, tau)
     return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=None, V=err.V, Vdot=float(err.vdot(qdd, u_r)),
                     tau_finite=bool(np.isfinite(tau).all()), relaxed=True)  # fmt: skip
 

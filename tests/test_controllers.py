@@ -214,6 +214,22 @@ def test_every_controller_survives_a_singular_state(robot: RobotModel) -> None:
         assert np.all(np.isfinite(cmd.tau)) and np.all(np.isfinite(cmd.u_r))
 
 
+def test_the_recovery_law_keeps_to_the_motors_with_the_torque_rows(robot: RobotModel) -> None:
+    """Out of a degenerate singularity (μ ≈ 0, here at speed, as after a push beyond the motors) the QP
+    controllers follow a posture law instead of the QP; with the torque rows on it must keep |τ| ≤ τ_max too,
+    with q̈ the model's answer to the clipped τ (a torque-limited 60 N push once made it ask 1.5e3 N·m)."""
+    limits = np.array([39.0] * 4 + [9.0] * 3)  # the Gen3's motors (app/plant.py)
+    t = robot.terms(np.zeros(7), np.full(7, 8.0))
+    ref = ReferenceState.at_rest(t.R, t.p + 0.01)
+    u_nom = nominal_input(ref, Goal(R=t.R, p=t.p + 0.2), 2.0, 2.0)
+    for name in ("standard_qp", "proposed"):
+        free = make_controller(name, Q0_PAPER, actuator_limits=limits).step(t, ref, u_nom, PARAMS)
+        assert free.relaxed and np.any(np.abs(free.tau) > limits)  # the law alone asks for more
+        cmd = make_controller(name, Q0_PAPER, actuator_limits=limits, torque_rows=True).step(t, ref, u_nom, PARAMS)
+        assert cmd.relaxed and np.all(np.abs(cmd.tau) <= limits)
+        np.testing.assert_allclose(cmd.qdd, t.Minv @ (cmd.tau - t.nle), rtol=1e-9, atol=1e-9)
+
+
 def test_failed_qp_falls_back(robot: RobotModel) -> None:
     """A NaN in the model or in u_nom never reaches piqp: the controller reports it and falls back."""
     q, v = NONSINGULAR[1]
