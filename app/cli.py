@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--no-rerun", action="store_true", help="no live Rerun stream or viewer")
     serve.add_argument("--rerun-memory", default=DEFAULT_RERUN_MEMORY, metavar="SIZE",
                        help="history the Rerun proxy keeps for late viewers, e.g. 100MB, 1GiB, 5%% of RAM "
-                            "(default %(default)s, ~6 min; newest data is sent first)")
+                            "(default %(default)s, minutes of the stream; newest data is sent first)")
     serve.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
     serve.add_argument("--controller", choices=CONTROLLER_NAMES, default="proposed")
     serve.add_argument("--recordings-dir", type=Path, default=Path("recordings"))

@@ -38,9 +38,10 @@ def check_writable(path: Path, option: str) -> None:
 # The live stream: every 10th tick (100 Hz at 1 kHz) still draws smooth 10 s plots, and it is what a software-
 # rendered viewer keeps up with. With every 2nd tick and 100MB of history, a viewer in headless Chromium
 # (SwiftShader, 2 cores) that connected after 6 min of serving had not drawn a frame 4 min later; with every
-# 10th it drew the plots within 31 s.
+# 10th it drew the plots within 31 s (48 s after 10 min). The proxy drops the oldest data beyond its limit, so
+# its memory stays bounded however long the app serves.
 DEFAULT_LIVE_EVERY = 10
-DEFAULT_RERUN_MEMORY = "25MB"  # the proxy's history for late viewers: ~6 min of the live stream (100 Hz)
+DEFAULT_RERUN_MEMORY = "25MB"  # late viewers' history: minutes of the stream (~47 kB/s at 100 Hz as an .rrd file)
 _MEMORY_LIMIT = re.compile(r"(\d+(\.\d*)?) ?(B|kB|KiB|MB|MiB|GB|GiB|TB|TiB|%)")
 
 

@@ -214,11 +214,11 @@ def test_every_controller_survives_a_singular_state(robot: RobotModel) -> None:
         assert np.all(np.isfinite(cmd.tau)) and np.all(np.isfinite(cmd.u_r))
 
 
-def test_the_recovery_law_keeps_to_the_motors_with_the_torque_rows(robot: RobotModel) -> None:
+def test_the_recovery_law_keeps_to_the_motors_with_the_torque_rows(robot: RobotModel, sim) -> None:
     """Out of a degenerate singularity (μ ≈ 0, here at speed, as after a push beyond the motors) the QP
     controllers follow a posture law instead of the QP; with the torque rows on it must keep |τ| ≤ τ_max too,
     with q̈ the model's answer to the clipped τ (a torque-limited 60 N push once made it ask 1.5e3 N·m)."""
-    limits = np.array([39.0] * 4 + [9.0] * 3)  # the Gen3's motors (app/plant.py)
+    limits = sim.plant_config.torque_limits  # the Gen3's motors, from the MJCF
     t = robot.terms(np.zeros(7), np.full(7, 8.0))
     ref = ReferenceState.at_rest(t.R, t.p + 0.01)
     u_nom = nominal_input(ref, Goal(R=t.R, p=t.p + 0.2), 2.0, 2.0)

@@ -76,7 +76,7 @@ def test_the_overhead_spring_supplies_what_the_ledger_sees() -> None:
 
 def test_the_issues_w1_corner_is_bounded() -> None:
     """w₁ = 10³ on `paper` diverged at 0.54 s: with u_r dear the μ and V̇ rows were bought with (nearly free)
-    null-space acceleration. Now the correction is priced in the floored inertia metric and every joint's speed is
+    null-space acceleration. Now the correction is priced in the inertia metric and every joint's speed is
     a barrier. (The page now stops at w₁ = 1 and w₂ ≥ 10: at this ratio the loop still creates energy, ~0.06 J; README.)"""
     s = execute(RunSpec(scenario="paper", duration=4.0, w1=1000.0))
     assert not s["diverged"] and s["qp_failures"] == 0 and s["max_joint_speed"] <= 20.0
