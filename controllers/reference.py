@@ -11,9 +11,9 @@ h = ½ (s² − |v|²), ḣ = −v·u ≥ −γ h, i.e.
 
     v_r · u_lin ≤ γ ½ (s_v² − |v_r|²),    ω_r · u_ang ≤ γ ½ (s_ω² − |ω_r|²),
 
-for every controller alike. The proposed QP may move u_r away from it only as V̇ ≤ 0 and its cost allow, which
-makes the reference follow the arm, whose joint speeds are bounded (barrier.py). With the defaults the limits
-do not bind toward any goal within 1 m (the PD's peak speed there is ~0.7 m/s).
+for every controller alike: the standard QP's reference runs on this u_nom, and the proposed QP, whose u_r
+departs from it as V̇ ≤ 0 and its cost ask, keeps the same two conditions as rows (task_qp.py). With the
+defaults the limits do not bind toward any goal within 1 m (the PD's peak speed there is ~0.7 m/s).
 """
 
 from __future__ import annotations

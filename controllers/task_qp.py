@@ -43,19 +43,29 @@ observer's estimate of the external torque, demands capped at what the motors de
     joint-speed CBFs               v_i q̈_plant,i ≤ ½ γ (v_max² − v_i²) on every joint
     torque box (optional)          |M q̈ + C v + g| ≤ τ_max
     passivity (proposed only)      V̇(q̈, u_r) ≤ 0 in the model, divided by ‖x̃̇‖ and dropped below a tiny ‖x̃̇‖
+    reference speeds (proposed)    v_r·u_lin ≤ ½ γ (s_v² − |v_r|²), ω_r·u_ang ≤ ½ γ (s_ω² − |ω_r|²) (reference.py)
+
+The reference's speed limits as rows. The standard QP's reference runs on u_nom, which is projected onto them;
+the proposed QP's u_r is free, and where rows bind it follows the arm (the objective's first block is cheapest
+with J̄ u_r at the constrained q̈). Under a push on an arm carrying a payload the model lacks, that drove the
+reference to 19 m/s and 1.3 m from the tool, whose spring then asked for 10⁴ N·m (60 N push + 4 kg: 206
+rad/s; the standard QP held the same case at 4.7 rad/s). With the limits as rows the reference cannot outrun
+them; V̇ ≤ 0 is then met with q̈ where u_r would have to (the arm brakes a push faster than the reference).
 
 The V̇ row stays on the model: the plant's V̇ is V̇_model + x̃̇ᵀ J̄ᵀ τ_ext, so V̇_model ≤ 0 is passivity with
 respect to the external port, V(t) − V(t₀) ≤ ∫ x̃̇ᵀ J̄ᵀ τ_ext dt, which is what the passivity ledger checks with
 the true τ_ext (not the estimate). Shifting it by the estimate would make the arm resist every push instead.
 
 Feasibility (paper Prop. 2, extended). The V̇ row is always satisfiable through u_r, whose coefficient −Λx̃̇ is
-non-zero whenever x̃̇ is; each barrier row alone is feasible (its demand is capped at the motors' reach). Rows
+non-zero whenever x̃̇ is, also within the reference's speed rows: with the reference within its limits each
+holds at u_r = 0 and leaves a half-space, so only −Λx̃̇ = (α v_r, β ω_r) with α, β ≥ 0 exactly leaves u_r no
+room (q̈ still has). Each barrier row alone is feasible (its demand is capped at the motors' reach). Rows
 can conflict with one another, chiefly against the torque box when a push is stronger than the motors. Then
 the step is solved once more with every row but the torque box softened (`QpSolver.solve_soft`): exact where
-the rows can all hold, otherwise the least costly violation, priced joint speeds > V̇ > μ > joint ranges
-(PENALTY_*), always feasible, and continuous in the data. Dropping rows in turn instead (as before) switched
-the active set from tick to tick under a push beyond the motors' strength and left the joints at 10² rad/s;
-the joint-speed rows went first, which is the wrong way round. Such steps count as relaxed. Where the
+the rows can all hold, otherwise the least costly violation, priced joint speeds > reference speeds > V̇ > μ >
+joint ranges (PENALTY_*), always feasible, and continuous in the data. Dropping rows in turn instead (as
+before) switched the active set from tick to tick under a push beyond the motors' strength and left the joints
+at 10² rad/s; the joint-speed rows went first, which is the wrong way round. Such steps count as relaxed. Where the
 manipulability barrier is degenerate — μ < ε with a gradient too small to climb at bounded torque (∇μ
 vanishes at q = 0) — no barrier-based law can leave; the steps then follow a joint-space posture law toward
 a well-conditioned posture (`recovery_step`), relaxed, until μ ≥ ε, where the barrier takes over.
@@ -85,11 +95,12 @@ from .sampling import sampled_damping
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
 _GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
-          "joint_margin", "vdot_row_min_speed", "max_joint_speed", "joint_speed_gain")  # `_problem`'s order  # fmt: skip
+          "joint_margin", "vdot_row_min_speed", "max_joint_speed", "joint_speed_gain", "ref_max_speed", "ref_max_rate",
+          "ref_speed_gain")  # `_problem`'s order  # fmt: skip
 # Where the rows conflict, each may be violated at this cost per unit (of its whitened, unit-normal row) in the
 # fallback solve (`QpSolver.solve_soft`): the joint speeds dearest, then V̇ ≤ 0, the manipulability barrier and
 # last the joint ranges (MuJoCo's range limits back them physically). 0: never violated (the boxes).
-PENALTY_SPEED, PENALTY_VDOT, PENALTY_MU, PENALTY_RANGE = 1e8, 1e7, 1e6, 1e5
+PENALTY_SPEED, PENALTY_REF, PENALTY_VDOT, PENALTY_MU, PENALTY_RANGE = 1e8, 3e7, 1e7, 1e6, 1e5
 
 
 class TaskQP(Controller):
@@ -184,7 +195,7 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     """`TaskQP.problem` from the `Terms` buffer, the reference, the parameters named in `_GAINS`, the estimated
     external torque, the barriers' torque caps and the motors' limits (for the torque rows)."""
     (kp, k_R, kd_lin, kd_ang, w1, w2, armature, d_null, epsilon, alpha1, alpha2, joint_margin, min_speed, max_speed,
-     g_speed) = gains  # fmt: skip
+     g_speed, ref_speed, ref_rate, g_ref) = gains  # fmt: skip
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     xdot, _, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
@@ -228,8 +239,9 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     G_n, h_n, capped_n = joint_speed_barrier(packed, layout, max_speed, g_speed, tau_ext, tau_cap)
     G_t, h_t = torque_box(packed, layout, tau_max) if torque_rows else no_q
     G_v, h_v = passivity_row(xdot, a_qdd, a_ur, b_vdot, min_speed) if reference_input else no_u
+    G_r, h_r = reference_speed_rows(ref_xi, ref_speed, ref_rate, g_ref, nv) if reference_input else no_u
     blocks = ((G_mu, h_mu), (G_q, h_q), (G_n, h_n), (G_t, h_t))
-    m = G_v.shape[0]
+    m = G_v.shape[0] + G_r.shape[0]
     for block in blocks:
         m += block[1].shape[0]
     G = np.zeros((m, n))
@@ -241,6 +253,10 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
         h[r : r + hb.shape[0]] = hb
         penalties[r : r + hb.shape[0]] = penalty
         r += hb.shape[0]
+    for i in range(G_r.shape[0]):
+        G[r + i] = G_r[i]
+        h[r + i] = h_r[i]
+        penalties[r + i] = PENALTY_REF
     with_vdot = G_v.shape[0] > 0
     if with_vdot:
         G[m - 1] = G_v[0]
@@ -258,6 +274,19 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
         always[m - 1] = True
     rows = (m - 1 if with_vdot else -1, m_q, m_speed)  # the V̇ row's index (or −1), the ends of the range and speed rows
     return whiten(A, b, G, h, always), penalties, V, vdot, rows, capped or capped_q or capped_n, degenerate
+
+
+@kernel
+def reference_speed_rows(xi, max_speed, max_rate, gain, nv):  # noqa: ANN001, ANN201
+    """The reference's speed limits (reference.py) as rows over x = (q̈, u_r): v_r·u_lin ≤ ½ γ (s_v² − |v_r|²) and
+    ω_r·u_ang ≤ ½ γ (s_ω² − |ω_r|²)."""
+    G = np.zeros((2, nv + 6))
+    h = np.empty(2)
+    for k, (start, limit) in enumerate(((0, max_speed), (3, max_rate))):
+        w = xi[start : start + 3]
+        G[k, nv + start : nv + start + 3] = w
+        h[k] = 0.5 * gain * (limit * limit - w @ w)
+    return G, h
 
 
 @kernel

@@ -53,6 +53,20 @@ def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
 
 
+def test_a_push_on_a_loaded_arm_cannot_run_the_reference_away() -> None:
+    """Root cause: the proposed QP's u_r, free of the reference's speed limits, followed the arm while its rows
+    bound; a 60 N push on an arm carrying 4 kg (sweep seed 4242) drove the reference to 19 m/s and 1.3 m from
+    the tool, whose spring then asked for 1.4e4 N·m: 206 rad/s, where the standard QP stayed at 4.7 rad/s. The
+    limits are now rows of the proposed QP too."""
+    push = Push(0.75, (-41.80222668345129, 37.141775782405524, -21.749996230686307), 0.2)
+    spec = RunSpec(scenario="reachable", duration=3.0, payload_kg=4.0, pushes=(push,),
+                   goal_position=(0.7596638602229664, 0.7274253824171075, 0.5633929234853015),
+                   goal_rpy=(np.pi, 0.0, -0.753852040063077))  # fmt: skip
+    s = execute(spec)
+    assert_robust(s, passive=False)
+    assert s["steps_vdot_positive"] == 0
+
+
 @pytest.mark.parametrize("k", range(3))
 def test_pushes_at_the_barrier_are_felt_and_survived(k: int) -> None:
     """Root cause: the rows did not know the push and their demands were capped in rad/s², so a push toward the
