@@ -1,5 +1,5 @@
 """The `passivity-cbf` command: `run` (headless experiment), `sweep` (many runs), `serve` (the web app),
-`bench` (speed).
+`bench` (speed), `paper` (the paper's experiment for the four controllers: figures, table, recording).
 
 Bad input exits with code 2 and one line on stderr naming the option; never a traceback.
 """
@@ -61,9 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the mouse spring on the last link: grabbed at the tool at simulated time T (s), its target "
                           "moved by (DX, DY, DZ) m over RAMP s (default 0.3), held HOLD s (default 1), force capped "
                           "at MAX_N (default 150); repeatable")  # fmt: skip
+    run.add_argument("--compare", action="store_true",
+                     help="run all four controllers from the same start (instead of --controller) and print the "
+                          "paper's table; --summary then holds one summary per controller, --record all four")  # fmt: skip
     run.add_argument("--record", type=Path, metavar="FILE.rrd", help="write a Rerun recording")
     run.add_argument("--summary", type=Path, metavar="FILE.json", help="write the run summary as JSON")
     run.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+    paper = sub.add_parser("paper", help="the paper's experiment for the four controllers: figures, table, .rrd")
+    paper.add_argument("--out", type=Path, required=True, metavar="DIR",
+                       help="writes DIR/paper.png, paper.svg, table.md, summary.json and paper.rrd")  # fmt: skip
+    paper.add_argument("--duration", type=_finite, default=10.0, help="simulated time, s (default 10, the paper's)")
+    paper.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
     serve = sub.add_parser("serve", help="the web app: live simulation, viser UI, Rerun plots")
     serve.add_argument("--host", default="127.0.0.1", help="address every server binds (default 127.0.0.1)")
@@ -163,6 +172,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if path is not None:
             check_writable(path, option)
     ensure_compiled(quiet=args.quiet)
+    if args.compare:
+        return _run_compare(spec, args)
     session = spec.session()
     epsilon = spec.epsilon
 
@@ -192,6 +203,57 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.summary is not None:
         args.summary.write_text(json.dumps(summary, indent=2) + "\n")
     print(format_summary(summary))
+    return 0
+
+
+def _compare_progress(quiet: bool, duration: float):  # noqa: ANN202
+    def report(name: str, sim_s: float, wall_s: float) -> None:
+        if not quiet:
+            print(f"compare: {name:13s} {sim_s:6.2f} / {duration:.2f} s simulated, {wall_s:5.1f} s wall",
+                  file=sys.stderr, flush=True)  # fmt: skip
+
+    return report
+
+
+def _run_compare(spec: RunSpec, args: argparse.Namespace) -> int:
+    """`run --compare`: the four controllers, their table on stdout, one summary file and one recording."""
+    from .compare import paper_table, run_compare
+
+    result = run_compare(spec, record=args.record, on_progress=_compare_progress(args.quiet, spec.duration))
+    if args.summary is not None:
+        args.summary.write_text(json.dumps(result.summaries, indent=2) + "\n")
+    print(f"{spec.scenario}: {spec.duration:g} s at {spec.control_rate:g} Hz, ε = {spec.epsilon:g}\n")
+    print(paper_table(result.summaries))
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    """`paper --out DIR`: the paper's experiment (its scenario and defaults) for the four controllers."""
+    from .compare import paper_table, run_compare
+    from .figures import write_paper_figures
+    from .runspec import RunSpec, SpecError
+
+    try:
+        spec = RunSpec(scenario="paper", duration=args.duration)
+    except SpecError as err:
+        raise fail(err.option, str(err)) from None
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise fail("--out", f"{out} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise fail("--out", f"cannot create {out}: {err.strerror}") from None
+    check_writable(out / "table.md", "--out")
+    ensure_compiled(quiet=args.quiet)
+    result = run_compare(spec, record=out / "paper.rrd", on_progress=_compare_progress(args.quiet, spec.duration))
+    table = paper_table(result.summaries)
+    heading = f"The paper's experiment: `paper` scenario, {spec.duration:g} s at {spec.control_rate:g} Hz, ε = {spec.epsilon:g}"
+    (out / "table.md").write_text(f"{heading}\n\n{table}\n")
+    (out / "summary.json").write_text(json.dumps(result.summaries, indent=2) + "\n")
+    figures = write_paper_figures(result, out, title=heading.replace("`", ""))
+    print(table)
+    print(f"\npaper: wrote {', '.join(str(p) for p in (*figures, out / 'table.md', out / 'summary.json', out / 'paper.rrd'))}")
     return 0
 
 
@@ -253,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
             from .server import serve
 
             return serve(args)
+        if args.command == "paper":
+            return cmd_paper(args)
         from .bench import main as bench_main
 
         return bench_main(args)

@@ -11,6 +11,9 @@ Entity paths are a contract shared by `run --record` and the web app: `plots/V`,
 `plots/external_force` (the observer's estimate of the force at the tool, 3, N) and `plots/external_torque`
 (its external joint torque, 7, N·m); also `plots/tau` (7 joints), `timing/step_us`, `timing/solve_us`, `pose/tool`,
 `pose/reference`, `pose/goal` (positions, m) and `events/log` (controller switches, resets, notices).
+Compare mode (`run --compare`, `paper`) logs each controller's entities under `compare/<controller>/` (its
+`plots/*` as above) with `compare_blueprint`, which overlays the four μ, V and V̇ traces in the controllers'
+colours (`palette.py`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import rerun_cli
 
 from .handover import BoundedQueue
 from .live_loop import Event
+from .palette import CONTROLLER_COLORS, EPSILON_COLOR
 from .session import Tick
 from .usage import DEFAULT_LIVE_EVERY
 
@@ -86,24 +90,65 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def file_recording(path: str | Path) -> rr.RecordingStream:
-    """A recording stream that writes to `path` (an `.rrd`), with the blueprint."""
+def compare_prefix(controller: str) -> str:
+    """Where one controller's entities live in compare mode: `compare/<controller>/`."""
+    return f"compare/{controller}/"
+
+
+def compare_blueprint(controllers: list[str] | tuple[str, ...]) -> rrb.Blueprint:
+    """The compare view: μ (with each run's ε), V and V̇ of every controller overlaid, one colour a controller,
+    beside a tab per controller with its torques and ledger."""
+
+    def overlay(name: str, leaf: str, extra: tuple[str, ...] = ()) -> rrb.TimeSeriesView:
+        paths = [f"/{compare_prefix(c)}plots/{leaf}" for c in controllers]
+        return _series(name, "/compare", paths + [f"/{compare_prefix(c)}plots/{e}" for c in controllers for e in extra])
+
+    per_controller = [_series(f"{c}: τ (N·m)", f"/{compare_prefix(c)}plots", f"/{compare_prefix(c)}plots/tau")
+                      for c in controllers]  # fmt: skip
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                overlay("Manipulability μ and ε", "mu", ("epsilon",)),
+                overlay("Storage V (J)", "V"),
+                overlay("V̇ (W)", "Vdot"),
+            ),
+            rrb.Vertical(rrb.Tabs(*per_controller), rrb.TextLogView(name="Events", origin="/events")),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=TIMELINE, play_state="following", state="collapsed"),
+        collapse_panels=True,
+    )
+
+
+def file_recording(path: str | Path, compare: list[str] | tuple[str, ...] | None = None) -> rr.RecordingStream:
+    """A recording stream that writes to `path` (an `.rrd`), with the blueprint (the compare blueprint of these
+    controllers if `compare`)."""
     rec = rr.RecordingStream(APP_ID)
-    rec.save(str(path), default_blueprint=blueprint())
-    _log_styles(rec)
+    rec.save(str(path), default_blueprint=blueprint() if compare is None else compare_blueprint(compare))
+    if compare is None:
+        _log_styles(rec)
+    for controller in compare or ():
+        _log_styles(rec, controller)
     return rec
 
 
-def _log_styles(rec: rr.RecordingStream) -> None:
-    styles = {"plots/V": ("V", [66, 135, 245]), "plots/Vdot": ("V̇", [230, 120, 30]),
-              "plots/mu": ("μ", [40, 170, 90]), "plots/epsilon": ("ε", [220, 40, 40]),
-              "plots/supplied_energy": ("S supplied", [230, 138, 30]),
-              "plots/passivity_margin": ("L = V − V₀ − S", [142, 68, 173])}  # fmt: skip
+def _log_styles(rec: rr.RecordingStream, controller: str | None = None) -> None:
+    """Series names and colours: the single-arm ones, or (compare mode) one colour for this controller's traces."""
+    if controller is None:
+        prefix = ""
+        styles = {"plots/V": ("V", [66, 135, 245]), "plots/Vdot": ("V̇", [230, 120, 30]),
+                  "plots/mu": ("μ", [40, 170, 90]), "plots/epsilon": ("ε", [220, 40, 40])}  # fmt: skip
+    else:
+        prefix, color = compare_prefix(controller), list(CONTROLLER_COLORS[controller])
+        styles = {"plots/V": (f"V {controller}", color), "plots/Vdot": (f"V̇ {controller}", color),
+                  "plots/mu": (f"μ {controller}", color), "plots/epsilon": (f"ε {controller}", list(EPSILON_COLOR))}  # fmt: skip
+    styles |= {"plots/supplied_energy": ("S supplied", [230, 138, 30]),
+               "plots/passivity_margin": ("L = V − V₀ − S", [142, 68, 173])}  # fmt: skip
     for path, (name, color) in styles.items():
-        rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
-    rec.log("plots/tau", rr.SeriesLines(names=[f"τ{i + 1}" for i in range(7)]), static=True)
-    rec.log("plots/external_force", rr.SeriesLines(names=["F̂x", "F̂y", "F̂z"]), static=True)
-    rec.log("plots/external_torque", rr.SeriesLines(names=[f"τ̂{i + 1}" for i in range(7)]), static=True)
+        rec.log(prefix + path, rr.SeriesLines(names=name, colors=color), static=True)
+    rec.log(prefix + "plots/tau", rr.SeriesLines(names=[f"τ{i + 1}" for i in range(7)]), static=True)
+    rec.log(prefix + "plots/external_force", rr.SeriesLines(names=["F̂x", "F̂y", "F̂z"]), static=True)
+    rec.log(prefix + "plots/external_torque", rr.SeriesLines(names=[f"τ̂{i + 1}" for i in range(7)]), static=True)
 
 
 def log_event(recs: list[rr.RecordingStream], t: float, text: str, level: str = "INFO") -> None:
@@ -116,12 +161,14 @@ def log_event(recs: list[rr.RecordingStream], t: float, text: str, level: str = 
 class TickBuffer:
     """Collects ticks and sends them to one or more recordings as columns, `block` ticks at a time.
 
-    `every` decimates (1 = every tick). Not thread-safe: one thread adds and flushes.
+    `every` decimates (1 = every tick); `prefix` goes before every entity path (compare mode's
+    `compare/<controller>/`). Not thread-safe: one thread adds and flushes.
     """
 
-    def __init__(self, block: int = 100, every: int = 1) -> None:
+    def __init__(self, block: int = 100, every: int = 1, prefix: str = "") -> None:
         self.block = block
         self.every = every
+        self.prefix = prefix
         self._count = 0
         self._t: list[float] = []
         self._rows: dict[str, list] = {path: [] for path in SCALARS}
@@ -167,7 +214,7 @@ class TickBuffer:
                 values = values.reshape(len(self._t), width)
             columns = rr.Scalars.columns(scalars=values)
             for rec in recs:
-                rr.send_columns(path, indexes=[times], columns=columns, recording=rec)
+                rr.send_columns(self.prefix + path, indexes=[times], columns=columns, recording=rec)
         self._t.clear()
         for rows in self._rows.values():
             rows.clear()
