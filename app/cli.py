@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="simulate one controller headless and summarise the run")
-    run.add_argument("--controller", choices=CONTROLLER_NAMES, default="proposed")
+    run.add_argument("--controller", choices=CONTROLLER_NAMES, help="default proposed")
     run.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
     run.add_argument("--goal", nargs=3, type=_finite, metavar=("X", "Y", "Z"), help="goal position, m (base frame)")
     run.add_argument("--goal-rpy", nargs=3, type=_finite, metavar=("R", "P", "Y"), help="goal roll-pitch-yaw, rad")
@@ -152,8 +152,10 @@ def run_spec(args: argparse.Namespace) -> RunSpec:
     """The RunSpec that `run`'s options describe; UsageError naming the option if one is invalid."""
     from .runspec import RunSpec, SpecError
 
+    if getattr(args, "compare", False) and args.controller is not None:
+        raise fail("--compare", "runs all four controllers: drop --controller")
     try:
-        return RunSpec(controller=args.controller, scenario=args.scenario, goal_position=args.goal,
+        return RunSpec(controller=args.controller or "proposed", scenario=args.scenario, goal_position=args.goal,
                        goal_rpy=args.goal_rpy, epsilon=args.epsilon, w1=args.w1, w2=args.w2, kp_ref=args.kp_ref,
                        kd_ref=args.kd_ref, duration=args.duration, control_rate=args.control_rate,
                        sim_dt=args.sim_dt, pushes=_pushes(args), drags=_drags(args), payload_kg=args.payload,

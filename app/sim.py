@@ -73,6 +73,7 @@ class Sim:
         if timestep is not None:
             self.model.opt.timestep = timestep
         self.data = mujoco.MjData(self.model)
+        self._warnings = self.data.warning.number  # a live view of every warning's count (one read a tick)
         self.map = joint_mapping(self.model, joint_names)
         self.plant_config = PlantConfigurator(self.model, self.map.dof, self.map.actuator, tool_site)
         self._limits = self.plant_config.torque_limits  # N·m, controller joint order
@@ -212,8 +213,10 @@ class Sim:
     def instability(self) -> str | None:
         """The name of MuJoCo's instability warning raised since the last reset (bad qpos, qvel or qacc: MuJoCo
         then silently resets the state to qpos0), or None."""
+        if not self._warnings[_INSTABILITY_SLICE].any():  # the common case, in one read
+            return None
         for kind in _INSTABILITY:
-            if self.data.warning[kind].number > 0:
+            if self._warnings[kind] > 0:
                 return kind.name.removeprefix("mjWARN_").lower()
         return None
 
@@ -238,6 +241,7 @@ class Sim:
 
 
 _INSTABILITY = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+_INSTABILITY_SLICE = slice(min(map(int, _INSTABILITY)), max(map(int, _INSTABILITY)) + 1)  # 3..5: contiguous
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:

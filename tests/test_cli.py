@@ -39,6 +39,7 @@ def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         (["--record", "/nonexistent-dir/run.rrd"], "--record"),
         (["--summary", "/tmp"], "--summary"),
         (["--push", "0.1", "0", "x", "1"], "--push"),  # the other --push cases run in-process in test_runspec
+        (["--compare", "--controller", "proposed"], "--compare"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args: list[str], option: str) -> None:

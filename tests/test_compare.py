@@ -72,3 +72,10 @@ def test_paper_writes_figures_table_and_recording(tmp_path: Path) -> None:
     for name in CONTROLLER_NAMES:
         assert series[f"compare/{name}/plots/V"].shape[0] == summaries[name]["steps"]
     assert summaries["unconstrained"]["steps"] < 1000 == summaries["proposed"]["steps"]
+
+
+def test_paper_refuses_an_out_that_is_a_file(tmp_path: Path) -> None:
+    target = tmp_path / "taken"
+    target.write_text("not a directory")
+    out = cli("paper", "--out", str(target), "--duration", "0.1", "--quiet")
+    assert out.returncode == 2 and "--out" in out.stderr and len(out.stderr.strip().splitlines()) == 1
