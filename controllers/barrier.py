@@ -170,13 +170,16 @@ def joint_speed_barrier(packed, layout, max_speed, gain, tau_ext, tau_max):  # n
 @kernel
 def torque_box(packed, layout, tau_max):  # noqa: ANN001, ANN201
     """|τ_i| ≤ τ_max,i with τ = M q̈ + C v + g, as rows G q̈ ≤ h (2 nv of them): M q̈ ≤ τ_max − (C v + g) and
-    −M q̈ ≤ τ_max + (C v + g). Not a barrier: the actuators' box (the paper's Assumption 1 has none)."""
+    −M q̈ ≤ τ_max + (C v + g). Not a barrier: the actuators' box (the paper's Assumption 1 has none). The box is
+    1e-9 of τ_max inside the limits: an active-set solution lies on its rows, and the round-off of τ = M q̈ + C v
+    + g (~1e-13 N·m) must not carry it past the motors' clamp."""
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     G = np.empty((2 * nv, nv))
     h = np.empty(2 * nv)
     G[:nv] = t.M
     G[nv:] = -t.M
-    h[:nv] = tau_max - t.nle
-    h[nv:] = tau_max + t.nle
+    inside = tau_max * (1.0 - 1e-9)
+    h[:nv] = inside - t.nle
+    h[nv:] = inside + t.nle
     return G, h

@@ -9,6 +9,9 @@ inertia Λ (whose linear and angular parts differ by ~4 orders of magnitude): on
 equilibration stalled well-posed problems at max_iter (DEPENDENCY_NOTES). When the unconstrained minimiser
 x₀ = −(AᵀA)⁻¹Aᵀb already satisfies every row it is the solution, and no solve is needed.
 
+In whitened form the QP is the projection of y₀ = −ĉ onto the rows, and with a handful binding (the usual
+barrier tick) `project` solves it exactly in a few µs by an active set on its dual; piqp (~45 µs a call here)
+takes the rest: dependent or conflicting rows, the soft fallback, and any problem given as P, c, G, h.
 piqp is an interior-point solver without warm start; at 13 variables `setup` + `solve` is as fast as
 `update`. Its traps (DEPENDENCY_NOTES.md) are handled here once: every input is checked for shape and
 finiteness before piqp sees it (a NaN bound would silently drop a safety row), and only the upper triangle
@@ -100,18 +103,24 @@ class QpSolver:
     def solve_least_squares(self, w: Whitened) -> QpSolution:
         """min ‖A x + b‖² s.t. G x ≤ h from its whitened form; `x` is in the original variables.
 
-        Active-set style, exact: piqp first sees only the working rows (those x₀ violates, and those the builder
-        marked as likely to bind); if its solution breaks another row, that row joins and it solves again (a
-        solution of fewer rows that satisfies them all is optimal). Most rows (the joint ranges far from their
-        limits) never reach the solver. With every row slack, x₀ is
-        returned with zero multipliers and no solver call (status "solved")."""
+        First the projection's own active set (`project`, compiled, a few µs: the most violated row joins until
+        none is), whose answer it certifies by the KKT conditions. Where it cannot (dependent or conflicting
+        rows), piqp, also active-set style and exact: piqp first sees only the working rows (those x₀ violates,
+        and those the builder marked as likely to bind); if its solution breaks another row, that row joins and
+        it solves again (a solution of fewer rows that satisfies them all is optimal). Most rows (the joint
+        ranges far from their limits) never reach a solver. With every row slack, x₀ is returned with zero
+        multipliers and no solver call (status "solved")."""
         start = time.perf_counter()
         m = w.h.shape[0]
         if not w.finite:
             return self.solve_stacked(_IDENTITY[w.c.shape[0]], w.c, w.G, w.h, finite=False)._replace(started_at=start)
         if not w.violated.any():
             return QpSolution(w.x0, "solved", True, time.perf_counter() - start, np.zeros(m), start)
-        n, working = w.c.shape[0], w.working
+        n = w.c.shape[0]
+        ok, y, duals = project(w.G, w.h, w.c, PROJECTION_TOL, n)
+        if ok:
+            return QpSolution(unwhiten(w.L, y), "solved", True, time.perf_counter() - start, duals, start)
+        working = w.working
         while True:
             G, h = _rows(w.G, w.h, working)
             solver, no_lower_bound = self._solvers.get((n, h.shape[0])) or self._new_solver(n, h.shape[0])
@@ -168,6 +177,7 @@ class QpSolver:
 
 
 _IDENTITY = {n: np.eye(n) for n in range(1, 32)}
+PROJECTION_TOL = 1e-10  # `project`'s feasibility tolerance per unit row (whitened units; piqp's eps_abs is 1e-9)
 
 
 def _status_name(status: piqp.Status) -> str:
@@ -272,3 +282,85 @@ def unwhiten(L, y):  # noqa: ANN001, ANN201
 @kernel
 def _all_finite(P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray) -> bool:
     return bool(np.isfinite(P).all() and np.isfinite(c).all() and np.isfinite(G).all() and np.isfinite(h).all())
+
+
+@kernel
+def project(G, h, c, tol, max_rows):  # noqa: ANN001, ANN201
+    """The whitened QP min ½‖y‖² + cᵀy s.t. G y ≤ h (unit rows) as the projection of y₀ = −c onto the rows,
+    by Lawson and Hanson's active set on its dual, min ½‖Gᵀλ + c‖² + hᵀλ over λ ≥ 0 (whose negative gradient
+    is G y − h, each row's violation at y = −c − Gᵀλ): the most violated row joins, the rows that bind are
+    solved exactly, a multiplier that would turn negative leaves. Returns (ok, y, λ for every row). ok is
+    False, and the caller solves with piqp, where this cannot certify the optimum: a singular set of binding
+    rows (dependent rows, or rows that conflict: the dual is then unbounded), or more than `max_rows` binding.
+    When ok, y satisfies every row within `tol`, λ ≥ 0 and λ_j > 0 only on rows that hold with equality: the
+    KKT conditions of the convex QP, so y is its solution."""
+    m, n = G.shape
+    lam = np.zeros(m)
+    y = -c.copy()
+    active = np.empty(max_rows, dtype=np.int64)
+    k = 0
+    for _ in range(3 * m + 3):
+        worst, t = tol, -1  # the most violated row outside the active set
+        for j in range(m):
+            if lam[j] > 0.0:
+                continue
+            g = -h[j]
+            for i in range(n):
+                g += G[j, i] * y[i]
+            if g > worst:
+                worst, t = g, j
+        if t < 0:
+            return True, y, lam
+        if k == max_rows:
+            return False, y, lam
+        active[k] = t
+        k += 1
+        entering = True
+        while True:  # solve the active rows with equality; step back where a multiplier would go negative
+            H = np.empty((k, k))
+            b = np.empty((k, 1))
+            for r in range(k):
+                jr = active[r]
+                b[r, 0] = -h[jr]
+                for i in range(n):
+                    b[r, 0] -= G[jr, i] * c[i]
+                for s in range(r + 1):
+                    js = active[s]
+                    d = 0.0
+                    for i in range(n):
+                        d += G[jr, i] * G[js, i]
+                    H[r, s] = d
+                    H[s, r] = d
+            L, ok = cholesky(H, 1e-10)
+            if not ok:
+                return False, y, lam
+            z = back_solve(L, forward_solve(L, b))[:, 0]
+            if entering and not z[k - 1] > 0.0:  # in exact arithmetic the entering row's multiplier is positive
+                return False, y, lam
+            entering = False
+            alpha = 1.0
+            for r in range(k):
+                if z[r] <= 0.0:
+                    old = lam[active[r]]
+                    alpha = min(alpha, old / (old - z[r]))
+            for r in range(k):
+                lam[active[r]] += alpha * (z[r] - lam[active[r]])
+            if alpha >= 1.0:
+                break
+            kept = 0  # rows whose multiplier reached zero leave the active set
+            for r in range(k):
+                if lam[active[r]] > 1e-14:
+                    active[kept] = active[r]
+                    kept += 1
+                else:
+                    lam[active[r]] = 0.0
+            k = kept
+            if k == 0:
+                break
+        for i in range(n):  # y = −c − Gᵀλ over the active rows
+            y[i] = -c[i]
+        for r in range(k):
+            jr = active[r]
+            for i in range(n):
+                y[i] -= G[jr, i] * lam[jr]
+    return False, y, lam

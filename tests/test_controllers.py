@@ -316,6 +316,37 @@ def test_barrier_rows_hold_for_the_plant_acceleration(robot: RobotModel, q: np.n
     assert shifted.b == pytest.approx(nominal.b - nominal.a @ (t.Minv @ tau_ext))
 
 
+def test_projection_agrees_with_piqp_and_certifies_its_answer() -> None:
+    """`project` (the compiled active set the QP controllers solve with first) against piqp on 400 random
+    whitened QPs of the controllers' size: wherever it answers, piqp finds the same minimiser and the KKT
+    conditions hold; where the rows conflict it declines (and piqp reports them infeasible)."""
+    from controllers.qp import PROJECTION_TOL, project
+
+    rng = np.random.default_rng(31)
+    solver, answered, declined_infeasible = QpSolver(), 0, 0
+    for _ in range(400):
+        n, m = 13, int(rng.integers(1, 30))
+        G = rng.normal(size=(m, n))
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        c, h = 3.0 * rng.normal(size=n), rng.normal(size=m)
+        ok, y, lam = project(G, h, c, PROJECTION_TOL, n)
+        ref = solver.solve_stacked(np.eye(n), c, G, h)
+        if not ok:
+            declined_infeasible += ref.status == "primal_infeasible"
+            continue
+        answered += 1
+        slack = G @ y - h
+        assert ref.solved
+        objective = lambda x: 0.5 * x @ x + c @ x  # noqa: E731
+        # The same minimum (to piqp's accuracy: on near-dependent binding rows, λ ~ 10³, its x is off by ~1e-5).
+        assert objective(y) <= objective(ref.x) + 1e-7 * (1.0 + abs(objective(y)))
+        assert np.allclose(y, ref.x, atol=1e-4)
+        assert slack.max() <= PROJECTION_TOL and lam.min() >= 0.0
+        assert np.abs(slack[lam > 0.0]).max(initial=0.0) < 1e-9  # complementarity: only binding rows carry λ
+        assert np.allclose(y + c + G.T @ lam, 0.0, atol=1e-9 * (1.0 + lam.sum()))  # stationarity
+    assert answered >= 250 and declined_infeasible >= 1
+
+
 def test_soft_solve_is_exact_where_the_rows_agree_and_least_violating_where_they_do_not() -> None:
     """`solve_soft` returns the hard QP's solution when every row can hold; two contradictory soft rows are
     violated in proportion to their penalties while a hard row still holds."""

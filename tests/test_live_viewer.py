@@ -39,8 +39,12 @@ def test_a_late_viewer_gets_the_live_edge_and_a_long_recording_costs_no_memory(t
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         time.sleep(CONNECT_S)
         clock = app.loop.clock  # also the last tick the recording must hold
-        viewer.send_signal(signal.SIGINT)
-        viewer.wait(20)
+        viewer.send_signal(signal.SIGINT)  # it then writes out what it received: on a loaded host that took > 20 s
+        try:
+            viewer.wait(60)
+        except subprocess.TimeoutExpired:
+            viewer.terminate()
+            viewer.wait(20)
         app.panel.stop_button.value = True
         recording = wait_until(lambda: sorted((tmp_path / "recordings").glob("*.rrd")), what="the recording")[0]
     finally:
