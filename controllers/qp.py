@@ -292,8 +292,9 @@ def project(G, h, c, tol, max_rows):  # noqa: ANN001, ANN201
     solved exactly, a multiplier that would turn negative leaves. Returns (ok, y, λ for every row). ok is
     False, and the caller solves with piqp, where this cannot certify the optimum: a singular set of binding
     rows (dependent rows, or rows that conflict: the dual is then unbounded), or more than `max_rows` binding.
-    When ok, y satisfies every row within `tol`, λ ≥ 0 and λ_j > 0 only on rows that hold with equality: the
-    KKT conditions of the convex QP, so y is its solution."""
+    When ok, y satisfies every row within `tol`, λ ≥ 0 and λ_j > 0 only on rows that hold with equality (within
+    100 `tol`: checked, not assumed, since near-dependent binding rows make the equality solve inaccurate):
+    the KKT conditions of the convex QP, so y is its solution."""
     m, n = G.shape
     lam = np.zeros(m)
     y = -c.copy()
@@ -302,12 +303,13 @@ def project(G, h, c, tol, max_rows):  # noqa: ANN001, ANN201
     for _ in range(3 * m + 3):
         worst, t = tol, -1  # the most violated row outside the active set
         for j in range(m):
-            if lam[j] > 0.0:
-                continue
             g = -h[j]
             for i in range(n):
                 g += G[j, i] * y[i]
-            if g > worst:
+            if lam[j] > 0.0:
+                if abs(g) > 100.0 * tol:  # a binding row the equality solve did not meet: ill-conditioned
+                    return False, y, lam
+            elif g > worst:
                 worst, t = g, j
         if t < 0:
             return True, y, lam

@@ -327,8 +327,12 @@ def test_projection_agrees_with_piqp_and_certifies_its_answer() -> None:
     for _ in range(400):
         n, m = 13, int(rng.integers(1, 30))
         G = rng.normal(size=(m, n))
-        G /= np.linalg.norm(G, axis=1)[:, None]
         c, h = 3.0 * rng.normal(size=n), rng.normal(size=m)
+        if rng.random() < 0.3:  # near-dependent rows, as the torque box and a joint's speed row can be
+            k = int(rng.integers(1, m + 1))
+            G = np.vstack([G, G[:k] + 1e-9 * rng.normal(size=(k, n))])
+            h = np.concatenate([h, h[:k] + 1e-6 * rng.normal(size=k)])
+        G /= np.linalg.norm(G, axis=1)[:, None]
         ok, y, lam = project(G, h, c, PROJECTION_TOL, n)
         ref = solver.solve_stacked(np.eye(n), c, G, h)
         if not ok:
@@ -345,6 +349,19 @@ def test_projection_agrees_with_piqp_and_certifies_its_answer() -> None:
         assert np.abs(slack[lam > 0.0]).max(initial=0.0) < 1e-9  # complementarity: only binding rows carry λ
         assert np.allclose(y + c + G.T @ lam, 0.0, atol=1e-9 * (1.0 + lam.sum()))  # stationarity
     assert answered >= 250 and declined_infeasible >= 1
+
+
+def test_projection_declines_what_it_cannot_certify() -> None:
+    """Regression: a QP captured on a torque-limited 60 N push (sweep seed 6363) whose binding rows are nearly
+    dependent. The equality solve there gave multipliers of 1e17 and a y that broke a binding torque row by 72
+    (whitened), and `project` had only checked the rows outside its active set: the step asked 85 N·m of a 39
+    N·m motor. It now checks every row and declines, and piqp answers."""
+    from controllers.qp import PROJECTION_TOL, project
+
+    data = np.load(Path(__file__).parent / "data" / "tl_push_ill_conditioned_qp.npz")
+    G, h, c = data["G"], data["h"], data["c"]
+    ok, y, _ = project(G, h, c, PROJECTION_TOL, c.shape[0])
+    assert not ok or (G @ y - h).max() <= PROJECTION_TOL
 
 
 def test_soft_solve_is_exact_where_the_rows_agree_and_least_violating_where_they_do_not() -> None:
