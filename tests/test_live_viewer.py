@@ -39,12 +39,14 @@ def test_a_late_viewer_gets_the_live_edge_and_a_long_recording_costs_no_memory(t
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         time.sleep(CONNECT_S)
         clock = app.loop.clock  # also the last tick the recording must hold
-        viewer.send_signal(signal.SIGINT)  # it then writes out what it received: on a loaded host that took > 20 s
+        # It then writes out what it received (14–27 MB: the proxy's history, newest first); on the loaded CI host
+        # that took over 60 s. Cut short, its file ends mid-frame: what precedes the cut is what is checked.
+        viewer.send_signal(signal.SIGINT)
         try:
-            viewer.wait(60)
+            viewer.wait(90)
         except subprocess.TimeoutExpired:
-            viewer.terminate()
-            viewer.wait(20)
+            viewer.kill()
+            viewer.wait(10)
         app.panel.stop_button.value = True
         recording = wait_until(lambda: sorted((tmp_path / "recordings").glob("*.rrd")), what="the recording")[0]
     finally:
@@ -53,7 +55,7 @@ def test_a_late_viewer_gets_the_live_edge_and_a_long_recording_costs_no_memory(t
             viewer.kill()
     # The live edge: what the viewer got within CONNECT_S reaches the app's clock to within MAX_LAG_S, and
     # it came first (newest-first), not after the minute of history.
-    mu = rrd_times(received, "/plots/mu")
+    mu = rrd_times(received, "/plots/mu", truncated_ok=True)
     assert mu.size and mu.max() >= clock - MAX_LAG_S, (mu.max() if mu.size else None, clock)
     assert mu[0] >= connected_at - MAX_LAG_S, (mu[0], connected_at)
     assert mu.min() < connected_at - 30  # history still followed

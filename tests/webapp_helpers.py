@@ -66,13 +66,18 @@ def rrd_contents(path: Path) -> tuple[dict[str, int], list[str]]:
     return rows, events
 
 
-def rrd_times(path: Path, entity: str, timeline: str = "sim_time") -> np.ndarray:
-    """The `timeline` values (s) of every row of `entity` in an `.rrd` file, in file order."""
+def rrd_times(path: Path, entity: str, timeline: str = "sim_time", truncated_ok: bool = False) -> np.ndarray:
+    """The `timeline` values (s) of every row of `entity` in an `.rrd` file, in file order. `truncated_ok`: the
+    file's writer may have been killed mid-frame; keep what precedes the cut."""
     import rerun.chunk
 
     times: list[np.ndarray] = []
-    for chunk in rerun.chunk.RrdReader(str(path)).stream():
-        if str(chunk.entity_path) == entity and not chunk.is_static:
-            column = chunk.to_record_batch().column(timeline)
-            times.append(column.cast("int64").to_numpy() * 1e-9)  # duration, ns
+    try:
+        for chunk in rerun.chunk.RrdReader(str(path)).stream():
+            if str(chunk.entity_path) == entity and not chunk.is_static:
+                column = chunk.to_record_batch().column(timeline)
+                times.append(column.cast("int64").to_numpy() * 1e-9)  # duration, ns
+    except RuntimeError:
+        if not truncated_ok:
+            raise
     return np.concatenate(times) if times else np.empty(0)
