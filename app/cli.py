@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default %(default)s, minutes of the stream; newest data is sent first)")
     serve.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
     serve.add_argument("--controller", choices=CONTROLLER_NAMES, default="proposed")
+    serve.add_argument("--compare", action="store_true",
+                       help="start in compare mode: the four controllers side by side on one goal (the page's "
+                            "Compare toggle); --controller is then the selected arm")
     serve.add_argument("--recordings-dir", type=Path, default=Path("recordings"))
     serve.add_argument("--control-rate", type=_finite, default=1000.0, help="control rate, Hz (default 1000)")
     serve.add_argument("--live-every", type=int, default=DEFAULT_LIVE_EVERY, choices=range(1, 101), metavar="N",

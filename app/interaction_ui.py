@@ -28,7 +28,7 @@ from .drag import MAX_FORCE_N, Spring
 from .live_loop import LiveLoop
 from .plant import PlantError, PlantOptions
 from .robot_view import RobotView
-from .session import Tick
+from .session import Session, Tick
 
 SPRING_RGB = (255, 140, 0)
 FORCE_RGB = (200, 30, 160)
@@ -47,14 +47,15 @@ class ForceArrow:
                                               head_radius=0.015, head_length=0.03, visible=False)  # fmt: skip
         self.force = np.zeros(3)
 
-    def render(self, tick: Tick) -> None:
+    def render(self, tick: Tick, offset: np.ndarray | None = None) -> None:
+        """Draw the estimate at `tick`'s tool point; `offset` is where that arm's base stands (compare mode)."""
         self.force = tick.external_force_estimate
         size = float(np.linalg.norm(self.force))
         if not (size >= FORCE_ARROW_MIN_N and np.isfinite(size)):
             if self.handle.visible:
                 self.handle.visible = False
             return
-        start = tick.tool_p
+        start = tick.tool_p if offset is None else tick.tool_p + offset
         self.handle.points = np.array([[start, start + FORCE_ARROW_M_PER_N * self.force]], dtype=np.float32)
         self.handle.visible = True
 
@@ -63,10 +64,15 @@ class ForceArrow:
 
 
 class MouseDrag:
-    """Ctrl(+Shift)-drag on the arm's meshes → `Spring` requests to the control loop."""
+    """Ctrl(+Shift)-drag on the arm's meshes → `Spring` requests to the control loop.
 
-    def __init__(self, server: viser.ViserServer, loop: LiveLoop, view: RobotView) -> None:
-        self.loop, self.view = loop, view
+    `arm` is the loop's arm number the view draws in compare mode (None: the single arm), `offset` where that
+    arm's base stands on the page (m) and `root` the scene node the spring line goes under (the arm's frame)."""
+
+    def __init__(self, server: viser.ViserServer, loop: LiveLoop, view: RobotView, arm: int | None = None,
+                 offset: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0), root: str = "") -> None:  # fmt: skip
+        self.loop, self.view, self.arm = loop, view, arm
+        self.offset = np.asarray(offset, dtype=float)
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
         self._grab: tuple[int, Spring] | None = None  # (client id, spring) of the newest grab
@@ -75,29 +81,37 @@ class MouseDrag:
                 for modifier in ("cmd/ctrl", "cmd/ctrl+shift"):
                     mesh.on_drag("left", modifier=modifier)(self._handler(body))
         server.on_client_disconnect(self._on_disconnect)
-        self.line = server.scene.add_line_segments("/drag/spring", np.zeros((1, 2, 3)), SPRING_RGB, thickness=0.004,
-                                                   visible=False)  # fmt: skip
+        self.line = server.scene.add_line_segments(f"{root}/drag/spring", np.zeros((1, 2, 3)), SPRING_RGB,
+                                                   thickness=0.004, visible=False)  # fmt: skip
+
+    def _session(self) -> Session | None:
+        """The session this view's arm runs in, or None while the loop is in the other mode."""
+        arms = self.loop.arms
+        if self.arm is None:
+            return None if self.loop.compare else arms[0].session
+        return arms[self.arm].session if self.loop.compare and self.arm < len(arms) else None
 
     def _handler(self, body: int):  # noqa: ANN202
         async def on_drag(event: viser.SceneNodeDragEvent) -> None:
             """Runs on viser's event loop, in phase order."""
             if event.phase == "start":
-                self.grab(event.client_id, body, np.array(event.start_position), event.modifier == "cmd/ctrl+shift")
+                point = np.array(event.start_position) - self.offset
+                self.grab(event.client_id, body, point, event.modifier == "cmd/ctrl+shift")
             elif event.phase == "update":
-                self.move(event.client_id, np.array(event.end_position))
+                self.move(event.client_id, np.array(event.end_position) - self.offset)
             else:
                 self.release(event.client_id)
 
         return on_drag
 
     def grab(self, client_id: int, body: int, point: np.ndarray, rotational: bool = False) -> Spring:
-        """A new grab of `body` at world `point` (as drawn on the page); it replaces any other."""
+        """A new grab of `body` at `point` (as drawn on the page, in the arm's base frame); it replaces any other."""
         d = self.view.data
         R, origin = d.xmat[body].reshape(3, 3).copy(), d.xpos[body].copy()
         spring = Spring(next(self._ids), body, R.T @ (point - origin), point.copy(), rotational)
         with self._lock:
             self._grab = (client_id, spring)
-        self.loop.drag(spring)
+        self.loop.drag(spring, self.arm)
         return spring
 
     def move(self, client_id: int, target: np.ndarray) -> None:
@@ -108,7 +122,7 @@ class MouseDrag:
             old = self._grab[1]
             spring = Spring(old.grab_id, old.body, old.local_point, target.copy(), old.rotational)
             self._grab = (client_id, spring)
-        self.loop.drag(spring)
+        self.loop.drag(spring, self.arm)
 
     def release(self, client_id: int) -> None:
         """Mouse up (or viser's cancel) in the owner's tab."""
@@ -116,22 +130,27 @@ class MouseDrag:
             if self._grab is None or self._grab[0] != client_id:
                 return
             self._grab = None
-        self.loop.drag(None)
+        self.loop.drag(None, self.arm)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         self.release(client.client_id)
 
-    def render(self) -> str:
-        """Draw the spring from the grab point to the cursor while it acts; its status line."""
-        reading = self.loop.session.sim.drag_reading
+    def render(self) -> str | None:
+        """Draw the spring from the grab point to the cursor while it acts; its status line (None if idle)."""
+        session = self._session()
+        reading = session.sim.drag_reading if session is not None else None
         if reading is None:
             if self.line.visible:
                 self.line.visible = False
-            return "**Drag** Ctrl + drag a link (Shift: hold its orientation too)"
+            return None
         self.line.points = np.array([[reading.point, reading.target]])
         self.line.visible = True
         capped = f" (capped at {MAX_FORCE_N:.0f} N)" if reading.uncapped_force_N > MAX_FORCE_N else ""
-        return f"**Drag** {np.linalg.norm(reading.force):.1f} N{capped}"
+        arm = f" on {session.controller_name}" if self.arm is not None else ""
+        return f"**Drag** {np.linalg.norm(reading.force):.1f} N{capped}{arm}"
+
+
+DRAG_HINT = "**Drag** Ctrl + drag a link (Shift: hold its orientation too)"
 
 
 class InteractionPanel:
@@ -139,7 +158,7 @@ class InteractionPanel:
 
     def __init__(self, server: viser.ViserServer, loop: LiveLoop, view: RobotView) -> None:
         self.loop = loop
-        self.drag = MouseDrag(server, loop, view)
+        self.drags = [MouseDrag(server, loop, view)]  # compare mode adds one per arm (`add_drag`)
         self.arrow = ForceArrow(server)
         self._history: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=LEDGER_WINDOW)
         self._max_margin = -np.inf
@@ -190,10 +209,21 @@ class InteractionPanel:
             self._requested = options
             self.loop.set_plant(options)
 
-    def render(self, tick: Tick) -> None:
-        """Render thread, every frame: the spring line and one plot point."""
-        self._drag_line = self.drag.render()
-        self.arrow.render(tick)
+    @property
+    def drag(self) -> MouseDrag:
+        """The single arm's mouse spring."""
+        return self.drags[0]
+
+    def add_drag(self, drag: MouseDrag) -> None:
+        """Another arm's mouse spring (compare mode): drawn and reported with the others."""
+        self.drags.append(drag)
+
+    def render(self, tick: Tick, offset: np.ndarray | None = None) -> None:
+        """Render thread, every frame: the spring lines and one plot point; `offset` is where the tick's arm
+        stands on the page (compare mode)."""
+        lines = [line for line in (drag.render() for drag in self.drags) if line is not None]
+        self._drag_line = lines[0] if lines else DRAG_HINT
+        self.arrow.render(tick, offset)
         self._history.append((self.loop.clock, tick.supplied_energy, tick.passivity_margin))
 
     def refresh(self) -> None:
@@ -210,7 +240,7 @@ class InteractionPanel:
         else:
             lines = [f"**Ledger** S {tick.supplied_energy:.4g} J, L {tick.passivity_margin:.3g} J, "
                      f"max L {ledger.max_margin:.3g} J ({ledger.max_margin_rel:.2g} of the energy in play)"]  # fmt: skip
-        lines.append(self._drag_line or self.drag.render())
+        lines.append(self._drag_line or DRAG_HINT)
         lines.append(self.arrow.status())
         plant = self.loop.session.sim.plant
         pending = "" if self._requested == plant else " · **changes at the next reset**"

@@ -1,10 +1,15 @@
-"""The web app's control thread: a `Session` ticked in real time against the wall clock.
+"""The web app's control thread: one `Session` (or, in compare mode, one per controller) ticked in real time
+against the wall clock.
 
 Ticks are paced by `time.perf_counter`: the thread sleeps (releasing the GIL) when it is ahead, catches
 up a bounded backlog when it is behind, and drops a backlog older than `max_lag_s` (counted). It does no
 rendering or logging: it only appends cheap records to a queue bounded in bytes that the telemetry
 thread drains (if that thread stalls, the oldest records are dropped and counted), and publishes the
-latest `Tick` for the render thread. A divergence resets the arm to q₀ with a notice.
+latest `Tick` for the render thread. A divergence resets that arm to q₀ with a notice.
+
+Compare mode (`set_compare`) runs four arms, one per controller, from the same q₀ and reference start, in
+one thread: each tick steps them in turn, so the goal, parameters, pushes and resets reach all four on the
+same tick. Each arm keeps its own counters; leaving compare mode keeps the selected controller's arm.
 
 Other threads change the session only through `LiveLoop`'s methods (which go through `Session.request`).
 """
@@ -19,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers import Goal, Params
+from controllers import CONTROLLER_NAMES, Goal, Params, check_controller
 
 from .drag import Spring
 from .handover import BoundedQueue
@@ -41,6 +46,7 @@ class Sample:
     t: float
     tick: Tick
     epsilon: float
+    arm: str | None = None  # compare mode: the arm's controller (its Rerun prefix); None outside it
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +72,18 @@ class Notice:
 
 
 @dataclass(frozen=True, slots=True)
+class ArmStats:
+    """One arm's counters and step time over the last `STATS_WINDOW_S` (compare mode shows one per column)."""
+
+    controller: str
+    step_median_us: float  # controller step (terms + controller), µs
+    step_p99_us: float
+    fallbacks: int  # ticks on the fallback torque (QP failures), since the arm started
+    resets: int  # divergence resets
+    errors: int  # control steps that raised (a bug); each one resets the arm
+
+
+@dataclass(frozen=True, slots=True)
 class LoopStats:
     """What the status panel shows about the loop, over the last `STATS_WINDOW_S` of wall time."""
 
@@ -80,6 +98,30 @@ class LoopStats:
     resets: int  # divergence resets, since start
     errors: int  # control steps that raised (a bug), since start; each one resets the arm
     paused: bool
+    tick_median_us: float = float("nan")  # a whole loop tick (every arm: model, controller, plant), µs
+    tick_p99_us: float = float("nan")
+    arms: tuple[ArmStats, ...] = ()  # one per arm (four in compare mode), the selected one included
+
+
+class Arm:
+    """One simulated arm of the loop: its session, its latest tick and its own statistics.
+
+    `label` is None outside compare mode and the arm's controller inside it (its Rerun prefix)."""
+
+    def __init__(self, session: Session, label: str | None = None) -> None:
+        self.session = session
+        self.label = label
+        self.latest: Tick | None = None  # the render thread reads this (one reference assignment per tick)
+        self.step = np.zeros(_RING)  # step time of the loop tick with the same ring index, s
+        self.fallbacks = self.resets = self.errors = self.saturated_ticks = 0
+        self.last_error = ""
+
+    def stats(self, recent: np.ndarray) -> ArmStats:
+        steps = self.step[recent] * 1e6
+        n = steps.size
+        return ArmStats(self.session.controller_name, float(np.median(steps)) if n else float("nan"),
+                        float(np.percentile(steps, 99)) if n else float("nan"), self.fallbacks, self.resets,
+                        self.errors)  # fmt: skip
 
 
 class LiveLoop:
@@ -87,12 +129,13 @@ class LiveLoop:
 
     def __init__(self, session: Session, max_lag_s: float = 0.05, queue_bytes: int = QUEUE_BYTES,
                  priority_boost: int = 10) -> None:  # fmt: skip
-        self.session = session
+        self.arms: tuple[Arm, ...] = (Arm(session),)
+        self._pending_arms: tuple[tuple[Arm, str | None], ...] | None = None  # a mode switch: (arm, its label)
+        self._arms_lock = threading.Lock()
         self.priority_boost = priority_boost  # nice levels to raise the control thread by, when allowed
         self.priority_raised = False
         self.max_lag_s = max_lag_s
         self.clock = 0.0  # simulated s since start, across resets
-        self.latest: Tick | None = None  # the render thread reads this (one reference assignment per tick)
         self.telemetry: BoundedQueue[Sample | Event] = BoundedQueue(queue_bytes, item_bytes)
         self.notices: collections.deque[Notice] = collections.deque(maxlen=6)
         self._notices_lock = threading.Lock()
@@ -100,15 +143,11 @@ class LiveLoop:
         self._params_lock = threading.Lock()
         self.controller_name = session.controller_name
         self.goal = session.goal
+        self.plant: PlantOptions | None = None  # the latest plant asked for (every arm gets it at its next reset)
         self._wall = np.full(_RING, -np.inf)
-        self._step = np.zeros(_RING)
+        self._tick_time = np.zeros(_RING)
         self._count = 0
         self._dropped = 0
-        self._fallbacks = 0
-        self._resets = 0
-        self._errors = 0
-        self.saturated_ticks = 0  # ticks on which a plant torque limit clipped τ, since start
-        self._last_error = ""
         self._paused = threading.Event()
         self._step_once = threading.Event()  # a reset while paused runs one tick
         self._stop = threading.Event()
@@ -129,6 +168,69 @@ class LiveLoop:
     def running(self) -> bool:
         return self._thread.is_alive()
 
+    # -- arms -------------------------------------------------------------------------------------
+
+    @property
+    def compare(self) -> bool:
+        """Whether the loop runs one arm per controller."""
+        return self.arms[0].label is not None
+
+    @property
+    def selected(self) -> Arm:
+        """The arm of the selected controller (the only arm outside compare mode)."""
+        arms = self.arms
+        return next((arm for arm in arms if arm.label == self.controller_name), arms[0])
+
+    @property
+    def session(self) -> Session:
+        """The selected arm's session."""
+        return self.selected.session
+
+    @property
+    def latest(self) -> Tick | None:
+        """The selected arm's latest tick."""
+        return self.selected.latest
+
+    @property
+    def saturated_ticks(self) -> int:
+        """Ticks on which a plant torque limit clipped the selected arm's τ."""
+        return self.selected.saturated_ticks
+
+    def set_compare(self, on: bool) -> None:
+        """Enter compare mode (an arm per controller, all reset to q₀ and the reference start at the next tick)
+        or leave it (the selected controller's arm carries on). The new sessions are built here, in the caller's
+        thread, so the control thread only swaps them in."""
+        with self._arms_lock:
+            if on == (self._pending_arms[0][1] is not None if self._pending_arms else self.compare):
+                return
+            keep = self.selected
+            if on:  # fresh counters for all four, so the table compares like with like
+                self._pending_arms = tuple(
+                    (Arm(keep.session if name == keep.session.controller_name else keep.session.sibling(name)), name)
+                    for name in CONTROLLER_NAMES)  # fmt: skip
+            else:
+                self._pending_arms = ((keep, None),)
+        self._step_once.set()
+        self.notify("compare mode: the four controllers from q₀" if on else f"compare mode off: {self.controller_name} carries on")
+
+    def _take_pending_arms(self) -> None:
+        """Control thread: swap in the arms a mode switch built; entering compare mode resets all of them."""
+        with self._arms_lock:
+            pending, self._pending_arms = self._pending_arms, None
+        if pending is None:
+            return
+        for arm, label in pending:
+            arm.label = label
+            arm.session.request(params=self.params, goal=self.goal, plant=self.plant, reset=label is not None)
+        self.arms = tuple(arm for arm, _ in pending)
+
+    def _each(self, **request: object) -> None:
+        """The same request to every arm (and to the arms of a pending mode switch)."""
+        with self._arms_lock:
+            arms = self.arms + tuple(arm for arm, _ in self._pending_arms or ())
+        for arm in arms:
+            arm.session.request(**request)  # type: ignore[arg-type]
+
     # -- requests from other threads ----------------------------------------------------------------
 
     def notify(self, text: str, level: str = "INFO") -> None:
@@ -143,29 +245,36 @@ class LiveLoop:
         self.telemetry.put(Event(self.clock, text, level))  # the event log keeps every occurrence
 
     def set_controller(self, name: str) -> None:
-        """Switch controller at the next tick; state, reference and goal carry over."""
-        if name != self.controller_name:
-            self.session.request(controller=name)
+        """Switch controller at the next tick; state, reference and goal carry over. In compare mode this only
+        selects that controller's arm (the one the ledger panel shows and that stays on leaving)."""
+        if name == self.controller_name:
+            return
+        if self.compare:
+            check_controller(name)
             self.controller_name = name
-            self.notify(f"controller → {name}")
-            self._log_ledger_restart()
+            self.notify(f"selected {name}")
+            return
+        self.session.request(controller=name)
+        self.controller_name = name
+        self.notify(f"controller → {name}")
+        self._log_ledger_restart()
 
     def update_params(self, **changes: float) -> Params:
         """Change some parameters at the next tick (ParamError if invalid). Locked, so two tabs moving
         two sliders at once both take effect."""
         with self._params_lock:
             self.params = self.params.with_(**changes)
-            self.session.request(params=self.params)
+            self._each(params=self.params)
             return self.params
 
     def set_goal(self, goal: Goal) -> None:
         self.goal = goal
-        self.session.request(goal=goal)
+        self._each(goal=goal)
 
     def push(self, force: np.ndarray, duration: float = 0.2) -> None:
         """A push on the tool; a refused one (non-finite, absurd) becomes a notice, never an exception."""
         try:
-            self.session.request(push=force, push_duration=duration)
+            self._each(push=force, push_duration=duration)
         except ValueError as err:
             self.notify(f"push refused: {err}", "WARN")
             return
@@ -173,7 +282,7 @@ class LiveLoop:
 
     def reset(self) -> None:
         """Arm to q₀ at the next tick; while paused, one tick runs at once so the page shows it."""
-        self.session.request(reset=True)
+        self._each(reset=True)
         self._step_once.set()
         self.notify("reset: arm to q₀, reference to its start pose, goal kept")
         self._log_ledger_restart()
@@ -184,18 +293,24 @@ class LiveLoop:
 
     def restart_ledger(self) -> None:
         """Restart the passivity ledger at the current state (next tick)."""
-        self.session.request(restart_ledger=True)
+        self._each(restart_ledger=True)
         self.notify("passivity ledger restarted")
 
     def set_plant(self, options: PlantOptions) -> None:
         """Plant options (model error, torque limits) for the next reset."""
-        self.session.request(plant=options)
+        self.plant = options
+        self._each(plant=options)
         self.notify(f"plant at the next reset: {options.describe()}")
 
-    def drag(self, spring: Spring | None) -> None:
-        """Start or move (a `Spring`) or release (None) the mouse spring at the next tick. No notice: the
-        page sends ~20 updates a second while dragging."""
-        self.session.request(drag=RELEASE if spring is None else spring)
+    def drag(self, spring: Spring | None, arm: int | None = None) -> None:
+        """Start or move (a `Spring`) or release (None) the mouse spring on arm number `arm` (None: the selected
+        arm) at the next tick; an arm that a mode switch removed is ignored. No notice: the page sends ~20
+        updates a second while dragging."""
+        arms = self.arms
+        if arm is not None and not 0 <= arm < len(arms):
+            return
+        target = self.selected if arm is None else arms[arm]
+        target.session.request(drag=RELEASE if spring is None else spring)
 
     def pause(self, paused: bool) -> None:
         if paused == self._paused.is_set():
@@ -213,29 +328,35 @@ class LiveLoop:
         now = time.perf_counter()
         recent = self._wall > now - STATS_WINDOW_S
         n = int(recent.sum())
-        steps = self._step[recent] * 1e6
         rate = n / STATS_WINDOW_S
+        arms = self.arms
+        selected = self.selected
+        mine = selected.stats(recent)
+        ticks = self._tick_time[recent] * 1e6
         return LoopStats(
             rate_hz=rate,
-            realtime_factor=rate * self.session.dt,
-            step_median_us=float(np.median(steps)) if n else float("nan"),
-            step_p99_us=float(np.percentile(steps, 99)) if n else float("nan"),
+            realtime_factor=rate * selected.session.dt,
+            step_median_us=mine.step_median_us,
+            step_p99_us=mine.step_p99_us,
             ticks=self._count,
             dropped_ticks=self._dropped,
             telemetry_dropped=self.telemetry.dropped,
-            fallbacks=self._fallbacks,
-            resets=self._resets,
-            errors=self._errors,
+            fallbacks=sum(arm.fallbacks for arm in arms),
+            resets=sum(arm.resets for arm in arms),
+            errors=sum(arm.errors for arm in arms),
             paused=self._paused.is_set(),
+            tick_median_us=float(np.median(ticks)) if n else float("nan"),
+            tick_p99_us=float(np.percentile(ticks, 99)) if n else float("nan"),
+            arms=tuple(mine if arm is selected else arm.stats(recent) for arm in arms),
         )  # fmt: skip
 
     # -- the thread ---------------------------------------------------------------------------------
 
     def _run(self) -> None:
         self.priority_raised = _raise_priority(self.priority_boost)
-        dt = self.session.dt
         due = time.perf_counter()
         while not self._stop.is_set():
+            dt = self.arms[0].session.dt
             if self._paused.is_set():
                 if self._step_once.is_set():
                     self._step_once.clear()
@@ -254,36 +375,48 @@ class LiveLoop:
             if behind > self.max_lag_s:
                 self._dropped += int(behind / dt)
                 due = now
-            self._tick(now)
+            if self._tick(now):
+                due = time.perf_counter()  # a mode switch: the new arms start on time, nothing counts as dropped
             due += dt
 
-    def _tick(self, now: float) -> None:
-        session = self.session
+    def _tick(self, now: float) -> bool:
+        """One loop tick: every arm steps once; True if a mode switch happened first."""
+        switched = self._pending_arms is not None
+        if switched:
+            self._take_pending_arms()
+        i = self._count % _RING
+        for arm in self.arms:
+            self._tick_arm(arm, i)
+        self._wall[i] = now
+        self._tick_time[i] = time.perf_counter() - now
+        self._count += 1
+        self.clock += self.arms[0].session.dt
+        return switched
+
+    def _tick_arm(self, arm: Arm, i: int) -> None:
+        session = arm.session
         try:
             tick = session.tick()
         except Exception as err:  # a bug in a controller must not kill the page: reset and say so (once)
             session.reset()
-            self._errors += 1
-            message = f"control step failed ({type(err).__name__}: {err}); arm reset to q₀"
-            if message != self._last_error:
-                self._last_error = message
+            arm.errors += 1
+            arm.step[i] = 0.0
+            message = f"{session.controller_name}: control step failed ({type(err).__name__}: {err}); arm reset to q₀"
+            if message != arm.last_error:
+                arm.last_error = message
                 self.notify(message, "ERROR")
             return
-        i = self._count % _RING
-        self._wall[i] = now
-        self._step[i] = tick.step_time_s
-        self._count += 1
-        self._fallbacks += tick.command.fallback
-        self.saturated_ticks += tick.saturated
-        self.telemetry.put(Sample(self.clock, tick, session.params.epsilon))
-        self.clock += session.dt
+        arm.step[i] = tick.step_time_s
+        arm.fallbacks += tick.command.fallback
+        arm.saturated_ticks += tick.saturated
+        self.telemetry.put(Sample(self.clock, tick, session.params.epsilon, arm.label))
         if tick.diverged:
             session.reset()
-            self._resets += 1
+            arm.resets += 1
             self.notify(f"{tick.command.controller} diverged at t = {tick.t:.3f} s "
                         f"({tick.divergence}, μ = {tick.command.mu:.2g}); arm reset to q₀", "WARN")  # fmt: skip
             return
-        self.latest = tick
+        arm.latest = tick
 
 
 def item_bytes(item: Sample | Event) -> int:

@@ -121,6 +121,12 @@ class RobotView:
             frame.position = self.data.xpos[body]
             frame.wxyz = self.data.xquat[body]
 
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the arm and its ghost (compare mode hides the single arm)."""
+        for frame in self._frames.values():
+            frame.visible = visible
+        self.ghost.visible = visible
+
     def set_ghost(self, R: np.ndarray, p: np.ndarray) -> None:
         """Place the translucent ghost's tool point at pose (R, p)."""
         self.ghost.position = p

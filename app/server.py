@@ -41,6 +41,7 @@ class ServeOptions:
     rerun_memory: str = DEFAULT_RERUN_MEMORY  # the proxy's history for late viewers
     scenario: str = "paper"
     controller: str = "proposed"
+    compare: bool = False  # start in compare mode (the four controllers side by side)
     recordings_dir: Path = Path("recordings")
     control_rate: float = 1000.0
     live_every: int = DEFAULT_LIVE_EVERY  # live stream decimation (the recording keeps every tick)
@@ -50,7 +51,7 @@ class ServeOptions:
         return cls(host=args.host, port=args.port, rerun_grpc_port=args.rerun_grpc_port,
                    rerun_web_port=args.rerun_web_port, no_rerun=args.no_rerun, rerun_memory=args.rerun_memory,
                    scenario=args.scenario,
-                   controller=args.controller, recordings_dir=args.recordings_dir, control_rate=args.control_rate,
+                   controller=args.controller, compare=args.compare, recordings_dir=args.recordings_dir, control_rate=args.control_rate,
                    live_every=args.live_every)  # fmt: skip
 
 
@@ -91,6 +92,8 @@ class App:
         self.panel = ControlPanel(self.server, self.loop, self.telemetry, self.options.recordings_dir,
                                   self.rerun_url)  # fmt: skip
         self.loop.notify(f"serving {self.options.scenario} with {self.loop.controller_name}")
+        if self.options.compare:
+            self.loop.set_compare(True)
         _quiet_garbage_collector()
         _return_large_buffers()
         self.loop.start()

@@ -180,6 +180,13 @@ class Session:
         self.reset()
         self.controller(self.controller_name)
 
+    def sibling(self, controller_name: str) -> Session:
+        """A new session like this one (scenario, rates, parameters, goal, plant — a pending one included —
+        and torque rows) under `controller_name`, at q₀: compare mode's other arms."""
+        return Session(self.scenario, controller_name=controller_name, params=self.params,
+                       control_rate=self.control_rate, sim_dt=self.sim_dt, goal=self.goal,
+                       plant=self._next_plant or self.plant, qp_torque_limits=self.qp_torque_limits)  # fmt: skip
+
     # -- hand-over from other threads -------------------------------------------------------------
 
     def request(self, *, controller: str | None = None, params: Params | None = None, goal: Goal | None = None,

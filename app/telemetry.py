@@ -11,8 +11,8 @@ Entity paths are a contract shared by `run --record` and the web app: `plots/V`,
 `plots/external_force` (the observer's estimate of the force at the tool, 3, N) and `plots/external_torque`
 (its external joint torque, 7, N·m); also `plots/tau` (7 joints), `timing/step_us`, `timing/solve_us`, `pose/tool`,
 `pose/reference`, `pose/goal` (positions, m) and `events/log` (controller switches, resets, notices).
-Compare mode (`run --compare`, `paper`) logs each controller's entities under `compare/<controller>/` (its
-`plots/*` as above) with `compare_blueprint`, which overlays the four μ, V and V̇ traces in the controllers'
+Compare mode (`run --compare`, `paper`, and the web app's compare mode, live and recorded) logs each
+controller's entities under `compare/<controller>/` (its `plots/*` as above) with `compare_blueprint`, which overlays the four μ, V and V̇ traces in the controllers'
 colours (`palette.py`).
 """
 
@@ -32,6 +32,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun_cli
+
+from controllers import CONTROLLER_NAMES
 
 from .handover import BoundedQueue
 from .live_loop import Event
@@ -324,8 +326,12 @@ class LiveTelemetry:
         self.source = source
         self.live = live
         self.period_s = period_s
-        self._live_buffer = TickBuffer(block=max(1, block // live_every), every=live_every)  # 0.1 s a block at 1 kHz
-        self._rec_buffer = TickBuffer(block=10 * block)  # 1 s a chunk: a file's index grows with its chunks
+        self._live_block, self._live_every = max(1, block // live_every), live_every  # 0.1 s a block at 1 kHz
+        self._rec_block = 10 * block  # 1 s a chunk: a file's index grows with its chunks
+        # One buffer per arm label (None outside compare mode; a controller's name inside it).
+        self._live_buffers: dict[str | None, TickBuffer] = {}
+        self._rec_buffers: dict[str | None, TickBuffer] = {}
+        self._compare = False  # the layout the streams show: compare mode's or the single arm's
         self._recording: _Recording | None = None
         self._clock = 0.0
         self._lock = threading.Lock()
@@ -347,7 +353,8 @@ class LiveTelemetry:
         with self._lock:
             self._drain()
             if self.live is not None:
-                self._live_buffer.flush([self.live])
+                for buffer in self._live_buffers.values():
+                    buffer.flush([self.live])
                 try:
                     self.live.flush(timeout_sec=1.0)
                 except RuntimeError as err:  # the Rerun proxy went away: nothing to deliver to, stop anyway
@@ -362,8 +369,9 @@ class LiveTelemetry:
             self._drain()
             directory.mkdir(parents=True, exist_ok=True)
             path = recording_path(directory)
-            self._recording = _Recording(file_recording(path), path, self._clock)
-            self._rec_buffer = TickBuffer(block=self._rec_buffer.block)
+            self._recording = _Recording(file_recording(path, CONTROLLER_NAMES if self._compare else None), path,
+                                         self._clock)  # fmt: skip
+            self._rec_buffers = {}
             log_event([self._recording.stream], self._clock, "recording started")
             return path
 
@@ -376,7 +384,8 @@ class LiveTelemetry:
             self._drain()
             recording, self._recording = self._recording, None
             rec = recording.stream
-            self._rec_buffer.flush([rec])
+            for buffer in self._rec_buffers.values():
+                buffer.flush([rec])
             log_event([rec], self._clock, f"recording stopped after {self._clock - recording.started:.3f} s")
             rec.flush(timeout_sec=5.0)
             rec.disconnect()  # closes the file sink
@@ -401,10 +410,36 @@ class LiveTelemetry:
             if isinstance(item, Event):
                 log_event(live + rec, item.t, item.text, item.level)
                 continue
-            if live and self._live_buffer.add(item.tick, item.epsilon, t=item.t):
-                self._live_buffer.flush(live)
-            if rec and self._rec_buffer.add(item.tick, item.epsilon, t=item.t):
-                self._rec_buffer.flush(rec)
+            if (item.arm is not None) != self._compare:
+                self._switch_layout(live, rec)
+            if live:
+                buffer = _buffer(self._live_buffers, item.arm, self._live_block, self._live_every)
+                if buffer.add(item.tick, item.epsilon, t=item.t):
+                    buffer.flush(live)
+            if rec:
+                buffer = _buffer(self._rec_buffers, item.arm, self._rec_block)
+                if buffer.add(item.tick, item.epsilon, t=item.t):
+                    buffer.flush(rec)
+
+    def _switch_layout(self, live: list[rr.RecordingStream], rec: list[rr.RecordingStream]) -> None:
+        """Compare mode began or ended: send what the old arms buffered, then the other blueprint and styles."""
+        for buffers, streams in ((self._live_buffers, live), (self._rec_buffers, rec)):
+            for buffer in buffers.values():
+                buffer.flush(streams)
+            buffers.clear()
+        self._compare = not self._compare
+        for stream in live + rec:
+            stream.send_blueprint(compare_blueprint(CONTROLLER_NAMES) if self._compare else blueprint())
+            for controller in CONTROLLER_NAMES if self._compare else (None,):
+                _log_styles(stream, controller)
+
+
+def _buffer(buffers: dict[str | None, TickBuffer], arm: str | None, block: int, every: int = 1) -> TickBuffer:
+    """The buffer of arm `arm` in `buffers`, made on first use (compare mode's under `compare/<arm>/`)."""
+    buffer = buffers.get(arm)
+    if buffer is None:
+        buffer = buffers[arm] = TickBuffer(block=block, every=every, prefix="" if arm is None else compare_prefix(arm))
+    return buffer
 
 
 # -- the sweep's goal map (DIR/sweep.rrd) ---------------------------------------------------------------

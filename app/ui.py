@@ -23,6 +23,7 @@ import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError
 
+from .compare_ui import OFFSETS, CompareView, compare_status_markdown
 from .interaction_ui import InteractionPanel
 from .live_loop import LiveLoop, LoopStats, Notice
 from .robot_view import RobotView, matrix_from_quat, quat_from_matrix, singularity_tint
@@ -171,6 +172,8 @@ class ControlPanel:
             maxlen=int(PLOT_WINDOW_S * RENDER_HZ))
         self._build_scene()
         self._build_gui(rerun_url)
+        self.compare_view: CompareView | None = None  # built on the first switch to compare mode
+        self._shown_compare = False  # the mode the page shows (the loop switches at its next tick)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._render_loop, name="render", daemon=True)
 
@@ -209,6 +212,11 @@ class ControlPanel:
         with gui.add_folder("Control"):
             self.controller = gui.add_dropdown("Controller", CONTROLLER_NAMES, initial_value=self.loop.controller_name)
             self.controller.on_update(lambda _e: self._on_controller())
+            self.compare = gui.add_checkbox("Compare", initial_value=False,
+                                            hint="the four controllers side by side, 1 m apart, from q₀ on one goal; the "
+                                                 "dropdown then selects the arm whose ledger shows and that stays on "
+                                                 "leaving")  # fmt: skip
+            self.compare.on_update(lambda _e: self.loop.set_compare(bool(self.compare.value)))
             self.sliders = {}
             for spec in SLIDERS:
                 handle = gui.add_slider(spec.label, min=spec.low, max=spec.high, step=spec.step, hint=spec.hint,
@@ -373,8 +381,14 @@ class ControlPanel:
         while not self._stop.wait(1.0 / RENDER_HZ):
             tick = self.loop.latest
             try:
+                if self.loop.compare != self._shown_compare:
+                    self._show_compare(self.loop.compare)
                 with self.server.atomic():
-                    if tick is not None and tick is not last:
+                    if self._shown_compare and self.compare_view is not None:
+                        self.compare_view.render()
+                        if tick is not None:
+                            self.interaction.render(tick, OFFSETS[tick.command.controller])
+                    elif tick is not None and tick is not last:
                         self.render(tick)
                         last = tick
                     if frame % STATUS_EVERY == 0:
@@ -384,6 +398,23 @@ class ControlPanel:
                     failed = repr(err)
                     self.loop.notify(f"page update failed: {err!r}", "ERROR")
             frame += 1
+
+    def _show_compare(self, on: bool) -> None:
+        """Switch the page to the mode the loop runs: four arms or one (render thread)."""
+        if on and self.compare_view is None:
+            self.compare_view = CompareView(self.server, self.loop, self.interaction, self._history.maxlen or 300,
+                                            self.plot.order + 0.5)
+        self._shown_compare = on
+        self.robot.set_visible(not on)
+        self.tool.visible = not on
+        self.plot.visible = not on
+        if self.compare_view is not None:
+            self.compare_view.show(on)
+        if self.compare.value != on:
+            self.compare.value = on
+        self.controller.value = self.loop.controller_name
+        if not on:
+            self._history.clear()
 
     def render(self, tick: Tick) -> None:
         """Pose the arm, the tool frame and the reference ghost at `tick`; tint by μ/ε."""
@@ -399,9 +430,17 @@ class ControlPanel:
         """Status text, notices and the in-page plot."""
         epsilon = self.loop.params.epsilon
         notices = list(self.loop.notices)
-        self.status.content = status_markdown(tick, self.loop.stats(), self.loop.controller_name, epsilon,
-                                              self.telemetry.recording, notices[-1] if notices else None,
-                                              self.interaction.status_lines(tick))  # fmt: skip
+        notice = notices[-1] if notices else None
+        if self._shown_compare and self.compare_view is not None:
+            lines = "  \n".join(self.interaction.status_lines(tick))
+            table = compare_status_markdown(self.compare_view.ticks(), self.loop.stats(), self.loop.controller_name,
+                                            epsilon, self.loop.session.control_rate, self.telemetry.recording, notice)
+            self.status.content = f"{table}\n\n**Selected: {self.loop.controller_name}**  \n{lines}"
+            self.compare_view.refresh()
+        else:
+            self.status.content = status_markdown(tick, self.loop.stats(), self.loop.controller_name, epsilon,
+                                                  self.telemetry.recording, notice,
+                                                  self.interaction.status_lines(tick))  # fmt: skip
         self.interaction.refresh()
         self.notices.content = "  \n".join(n.line() for n in reversed(notices))
         if len(self._history) >= 2:

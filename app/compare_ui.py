@@ -1,0 +1,155 @@
+"""The page's compare mode: four arms in a row, one per controller, their status table and overlaid plot.
+
+The arms stand 1 m apart along −x with `proposed` (the last controller) at the origin, where the single arm
+stands, so the one goal gizmo is that arm's goal and the others' goals are the same pose relative to their own
+bases (drawn as small frames). Each arm is a `RobotView` under its own scene frame, labelled with its
+controller and tinted by its own μ/ε; Ctrl-drag grabs whichever arm is clicked. The views are built on the
+first switch to compare mode and hidden, not removed, when it ends. `ControlPanel` calls `show`, `render`
+and `refresh` from its render thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from controllers import CONTROLLER_NAMES
+
+from .interaction_ui import InteractionPanel, MouseDrag
+from .live_loop import LiveLoop, LoopStats, Notice
+from .palette import CONTROLLER_COLORS, EPSILON_COLOR, hex_color
+from .robot_view import RobotView, quat_from_matrix, singularity_tint
+from .session import Tick
+
+ARM_SPACING_M = 1.0
+OFFSETS = {name: np.array([(i - len(CONTROLLER_NAMES) + 1) * ARM_SPACING_M, 0.0, 0.0])
+           for i, name in enumerate(CONTROLLER_NAMES)}  # fmt: skip
+CAMERA_POSITION, CAMERA_LOOK_AT = (-1.1, -3.4, 2.3), (-1.5, 0.5, 0.35)  # the four arms in view (m)
+
+
+def compare_status_markdown(ticks: dict[str, Tick | None], stats: LoopStats, selected: str, epsilon: float,
+                            control_rate: float, recording: bool, notice: Notice | None = None) -> str:  # fmt: skip
+    """The status panel in compare mode: the loop on two lines, then a table with one column a controller."""
+    arms = {arm.controller: arm for arm in stats.arms}
+    names = [name for name in CONTROLLER_NAMES if name in arms]
+    behind = stats.rate_hz < 0.98 * control_rate and not stats.paused
+    held = (f"  ·  ⚠ **four arms hold {stats.rate_hz:.0f} of {control_rate:.0f} Hz here** (a tick takes "
+            f"{_us(stats.tick_median_us)}): the simulation runs slower than real time") if behind else ""  # fmt: skip
+    lines = [f"**Compare** four controllers, one goal; selected `{selected}`{'  ·  **paused**' if stats.paused else ''}",
+             f"**Loop** {stats.rate_hz:.0f} Hz, real-time factor {stats.realtime_factor:.2f}, tick median "
+             f"{_us(stats.tick_median_us)}, p99 {_us(stats.tick_p99_us)}{held}", ""]  # fmt: skip
+
+    def cell(name: str, show) -> str:  # noqa: ANN001
+        tick = ticks.get(name)
+        return show(tick) if tick is not None else "—"
+
+    def mu(tick: Tick) -> str:
+        ratio = tick.command.mu / epsilon
+        return f"{ratio:.2f} ε{' **⚠**' if ratio < 1.0 else ''}"
+
+    def qp(tick: Tick) -> str:
+        c = tick.command
+        return "—" if c.qp_status in ("", "n/a") else f"{c.qp_status}{' (fallback)' if c.fallback else ''}"
+
+    rows = [
+        ("μ", lambda n: cell(n, mu)),
+        ("V (J)", lambda n: cell(n, lambda t: f"{t.command.V:.3g}")),
+        ("V̇ (W)", lambda n: cell(n, lambda t: f"{t.command.Vdot:.2g}")),
+        ("QP", lambda n: cell(n, qp)),
+        ("resets", lambda n: f"**{arms[n].resets}**" if arms[n].resets else "0"),
+        ("step (µs)", lambda n: f"{_us(arms[n].step_median_us, unit='')} / {_us(arms[n].step_p99_us, unit='')}"),
+    ]  # fmt: skip
+    header = " | ".join(f"**{n}**" if n == selected else n for n in names)
+    lines += [f"| | {header} |", "|---|" + "---|" * len(names)]
+    lines += [f"| {label} | " + " | ".join(show(n) for n in names) + " |" for label, show in rows]
+    lines += ["", f"step: median / p99 over the last second; ticks {stats.ticks}, dropped {stats.dropped_ticks}"
+                  f"{'  ·  **recording**' if recording else ''}"]  # fmt: skip
+    if notice is not None:
+        lines.append(notice.line())
+    return "\n".join(line if line.startswith("|") or not line else line + "  " for line in lines)
+
+
+def _us(value: float, unit: str = " µs") -> str:
+    return f"{value:.0f}{unit}" if math.isfinite(value) else "—"
+
+
+class CompareView:
+    """The four arms, their labels, goals and status; built hidden, shown by `show(True)`."""
+
+    def __init__(self, server: viser.ViserServer, loop: LiveLoop, interaction: InteractionPanel, history: int,
+                 plot_order: float) -> None:  # fmt: skip
+        """`history` is the plot's length in render frames, `plot_order` its place in the panel (viser's order)."""
+        self.server, self.loop = server, loop
+        scene, sim = server.scene, loop.session.sim
+        self.frames: dict[str, viser.FrameHandle] = {}
+        self.views: dict[str, RobotView] = {}
+        self.tools: dict[str, viser.FrameHandle] = {}
+        self.goals: dict[str, viser.FrameHandle] = {}
+        for i, name in enumerate(CONTROLLER_NAMES):
+            root = f"/compare/{name}"
+            self.frames[name] = scene.add_frame(root, show_axes=False, position=OFFSETS[name], visible=False)
+            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot")
+            scene.add_label(f"{root}/label", name, position=(0.0, -0.3, 0.02), anchor="top-center")
+            self.tools[name] = scene.add_frame(f"{root}/tool", axes_length=0.08, axes_radius=0.004)
+            self.goals[name] = scene.add_frame(f"{root}/goal", axes_length=0.12, axes_radius=0.006)
+            interaction.add_drag(MouseDrag(server, loop, self.views[name], arm=i, offset=OFFSETS[name], root=root))
+        self._history: collections.deque[tuple[float, ...]] = collections.deque(maxlen=history)
+        self.plot = server.gui.add_uplot(
+            tuple(np.zeros(2) for _ in range(2 + 2 * len(CONTROLLER_NAMES))),
+            (uplot.Series(label="t (s)"),
+             *(uplot.Series(label=f"μ {n}", stroke=hex_color(CONTROLLER_COLORS[n]), width=2, scale="mu")
+               for n in CONTROLLER_NAMES),
+             uplot.Series(label="ε", stroke=hex_color(EPSILON_COLOR), width=1, dash=(6, 4), scale="mu"),
+             *(uplot.Series(label=f"V {n}", stroke=hex_color(CONTROLLER_COLORS[n]), width=1, dash=(3, 3), scale="V")
+               for n in CONTROLLER_NAMES)),
+            scales={"x": uplot.Scale(time=False), "mu": uplot.Scale(auto=False, range=(0.0, 0.12)),
+                    "V": uplot.Scale(auto=True)},
+            axes=(uplot.Axis(), uplot.Axis(scale="mu", label="μ (solid)"),
+                  uplot.Axis(scale="V", side=1, label="V, J (dashed)")),
+            title="Compare: μ (solid) with ε and V (dashed), last 10 s", aspect=1.6, visible=False, order=plot_order,
+        )  # fmt: skip
+
+    def show(self, on: bool) -> None:
+        """Show the four arms and the compare plot (or hide them); every tab's camera moves to the row."""
+        for frame in self.frames.values():
+            frame.visible = on
+        self.plot.visible = on
+        self._history.clear()
+        if on:
+            for client in self.server.get_clients().values():
+                with client.atomic():
+                    client.camera.up_direction = (0.0, 0.0, 1.0)
+                    client.camera.position, client.camera.look_at = CAMERA_POSITION, CAMERA_LOOK_AT
+
+    def ticks(self) -> dict[str, Tick | None]:
+        """Each arm's latest tick, by controller."""
+        return {arm.label: arm.latest for arm in self.loop.arms if arm.label is not None}
+
+    def render(self) -> dict[str, Tick | None]:
+        """Pose, tint and label each arm at its latest tick, and add one plot point; the ticks drawn."""
+        ticks = self.ticks()
+        epsilon = self.loop.params.epsilon
+        for name, tick in ticks.items():
+            if tick is None:
+                continue
+            view = self.views[name]
+            view.update(tick.q)
+            view.set_tint(singularity_tint(tick.command.mu, epsilon))
+            view.set_ghost(tick.reference.R, tick.reference.p)
+            self.tools[name].position, self.tools[name].wxyz = tick.tool_p, quat_from_matrix(tick.tool_R)
+            self.goals[name].position, self.goals[name].wxyz = tick.goal.p, quat_from_matrix(tick.goal.R)
+        if all(tick is not None for tick in ticks.values()) and len(ticks) == len(CONTROLLER_NAMES):
+            mus = [ticks[n].command.mu for n in CONTROLLER_NAMES]
+            Vs = [ticks[n].command.V for n in CONTROLLER_NAMES]
+            self._history.append((self.loop.clock, *mus, epsilon, *Vs))
+        return ticks
+
+    def refresh(self) -> None:
+        """The overlaid plot (a few times a second)."""
+        if len(self._history) >= 2:
+            columns = [np.array(column) for column in zip(*self._history)]
+            self.plot.data = tuple(np.where(np.isfinite(c), c, np.nan) for c in columns)
