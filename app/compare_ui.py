@@ -28,7 +28,7 @@ from .session import Tick
 ARM_SPACING_M = 1.0
 OFFSETS = {name: np.array([(i - len(CONTROLLER_NAMES) + 1) * ARM_SPACING_M, 0.0, 0.0])
            for i, name in enumerate(CONTROLLER_NAMES)}  # fmt: skip
-CAMERA_POSITION, CAMERA_LOOK_AT = (-1.1, -3.4, 2.3), (-1.5, 0.5, 0.35)  # the four arms in view (m)
+CAMERA_POSITION, CAMERA_LOOK_AT = (-0.65, -2.55, 1.9), (-0.9, 0.7, 0.25)  # the four arms in view (m)
 
 
 def compare_status_markdown(ticks: dict[str, Tick | None], stats: LoopStats, selected: str, epsilon: float,
@@ -49,7 +49,7 @@ def compare_status_markdown(ticks: dict[str, Tick | None], stats: LoopStats, sel
 
     def mu(tick: Tick) -> str:
         ratio = tick.command.mu / epsilon
-        return f"{ratio:.2f} ε{' **⚠**' if ratio < 1.0 else ''}"
+        return f"{ratio:.2f} ε{' **⚠**' if ratio < 1.0 - 1e-3 else ''}"  # not for round-off at μ = ε
 
     def qp(tick: Tick) -> str:
         c = tick.command
@@ -89,14 +89,18 @@ class CompareView:
         self.views: dict[str, RobotView] = {}
         self.tools: dict[str, viser.FrameHandle] = {}
         self.goals: dict[str, viser.FrameHandle] = {}
+        centre = np.mean(list(OFFSETS.values()), axis=0)
+        self.floor = scene.add_grid("/compare/floor", width=len(OFFSETS) * ARM_SPACING_M + 2.0, height=3.0,
+                                    cell_size=0.1, section_size=0.5, position=centre, visible=False)  # fmt: skip
         for i, name in enumerate(CONTROLLER_NAMES):
             root = f"/compare/{name}"
             self.frames[name] = scene.add_frame(root, show_axes=False, position=OFFSETS[name], visible=False)
-            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot")
+            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot", shadows=False)
             scene.add_label(f"{root}/label", name, position=(0.0, -0.3, 0.02), anchor="top-center")
             self.tools[name] = scene.add_frame(f"{root}/tool", axes_length=0.08, axes_radius=0.004)
             self.goals[name] = scene.add_frame(f"{root}/goal", axes_length=0.12, axes_radius=0.006)
             interaction.add_drag(MouseDrag(server, loop, self.views[name], arm=i, offset=OFFSETS[name], root=root))
+        self._goal: tuple[float, ...] | None = None  # the goal the markers show (resent only when it moves)
         self._history: collections.deque[tuple[float, ...]] = collections.deque(maxlen=history)
         self.plot = server.gui.add_uplot(
             tuple(np.zeros(2) for _ in range(2 + 2 * len(CONTROLLER_NAMES))),
@@ -113,17 +117,19 @@ class CompareView:
             title="Compare: μ (solid) with ε and V (dashed), last 10 s", aspect=1.6, visible=False, order=plot_order,
         )  # fmt: skip
 
-    def show(self, on: bool) -> None:
-        """Show the four arms and the compare plot (or hide them); every tab's camera moves to the row."""
+    def show(self, on: bool, single_camera: tuple[tuple[float, ...], tuple[float, ...]]) -> None:
+        """Show the four arms and the compare plot (or hide them); every tab's camera, and the one a new tab
+        starts with, moves to the row (or back to `single_camera`: position, look-at)."""
         for frame in self.frames.values():
             frame.visible = on
-        self.plot.visible = on
+        self.floor.visible = self.plot.visible = on
         self._history.clear()
-        if on:
-            for client in self.server.get_clients().values():
-                with client.atomic():
-                    client.camera.up_direction = (0.0, 0.0, 1.0)
-                    client.camera.position, client.camera.look_at = CAMERA_POSITION, CAMERA_LOOK_AT
+        position, look_at = (CAMERA_POSITION, CAMERA_LOOK_AT) if on else single_camera
+        self.server.initial_camera.position, self.server.initial_camera.look_at = position, look_at
+        for client in self.server.get_clients().values():
+            with client.atomic():
+                client.camera.up_direction = (0.0, 0.0, 1.0)
+                client.camera.position, client.camera.look_at = position, look_at
 
     def ticks(self) -> dict[str, Tick | None]:
         """Each arm's latest tick, by controller."""
@@ -141,7 +147,11 @@ class CompareView:
             view.set_tint(singularity_tint(tick.command.mu, epsilon))
             view.set_ghost(tick.reference.R, tick.reference.p)
             self.tools[name].position, self.tools[name].wxyz = tick.tool_p, quat_from_matrix(tick.tool_R)
-            self.goals[name].position, self.goals[name].wxyz = tick.goal.p, quat_from_matrix(tick.goal.R)
+        goal = self.loop.goal
+        if (key := (*goal.p, *goal.R.ravel())) != self._goal:
+            self._goal = key
+            for marker in self.goals.values():
+                marker.position, marker.wxyz = goal.p, quat_from_matrix(goal.R)
         if all(tick is not None for tick in ticks.values()) and len(ticks) == len(CONTROLLER_NAMES):
             mus = [ticks[n].command.mu for n in CONTROLLER_NAMES]
             Vs = [ticks[n].command.V for n in CONTROLLER_NAMES]

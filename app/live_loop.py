@@ -33,6 +33,7 @@ from .session import RELEASE, Session, Tick
 
 STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
 SPIN_BELOW_S = 0.002  # waits shorter than this are spent yielding, not sleeping
+MAX_DUTY = 0.75  # the control thread's largest share of wall time when it falls behind (compare mode on a slow host)
 _RING = 4096  # ticks kept for statistics (> 1 s at 1 kHz)
 QUEUE_BYTES = 64 * 2**20  # telemetry hand-over budget: ~10 s of samples at 1 kHz
 SAMPLE_OBJECT_BYTES = 2_600  # a sample's Python objects and small arrays besides its Terms buffer (tracemalloc)
@@ -378,6 +379,16 @@ class LiveLoop:
             if self._tick(now):
                 due = time.perf_counter()  # a mode switch: the new arms start on time, nothing counts as dropped
             due += dt
+            if behind > dt:
+                self._rest(now)
+
+    def _rest(self, started: float) -> None:
+        """Behind schedule, yield the GIL for a share of the tick just run (1/MAX_DUTY − 1 of it) so that the page's
+        and telemetry's threads still get their turn: otherwise a loop that cannot keep up (four arms on a slow
+        host) ticks back to back, and the page answers clicks in tens of seconds."""
+        until = time.perf_counter() + (time.perf_counter() - started) * (1.0 / MAX_DUTY - 1.0)
+        while time.perf_counter() < until and not self._stop.is_set():
+            time.sleep(0.0)
 
     def _tick(self, now: float) -> bool:
         """One loop tick: every arm steps once; True if a mode switch happened first."""

@@ -64,8 +64,11 @@ class RobotView:
     """The arm's bodies in `scene` under `root`, posed by `update(q)`; `tool_site` is the task point."""
 
     def __init__(self, scene: viser.SceneApi, model: mujoco.MjModel, qpos_index: np.ndarray,
-                 tool_site: str = "tool", root: str = "/robot") -> None:  # fmt: skip
+                 tool_site: str = "tool", root: str = "/robot", shadows: bool = True) -> None:  # fmt: skip
+        """`shadows`: the arm casts shadows (compare mode's four arms do not: a software renderer draws each
+        shadow-casting mesh twice)."""
         self.model = model
+        self.shadows = shadows
         self.data = mujoco.MjData(model)
         self.qpos_index = qpos_index
         self._frames: dict[int, viser.FrameHandle] = {}
@@ -92,7 +95,7 @@ class RobotView:
             return None
         rgb = GHOST_RGB if opacity is not None else self.model.geom_rgba[geom, :3].astype(float)
         handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=rgb255(rgb), opacity=opacity,
-                                       position=pos, wxyz=quat, cast_shadow=opacity is None)  # fmt: skip
+                                       position=pos, wxyz=quat, cast_shadow=self.shadows and opacity is None)  # fmt: skip
         if opacity is None:
             self._meshes.append((handle, rgb))
             self.body_meshes.setdefault(int(self.model.geom_bodyid[geom]), []).append(handle)

@@ -73,6 +73,7 @@ class Sim:
         if timestep is not None:
             self.model.opt.timestep = timestep
         self.data = mujoco.MjData(self.model)
+        self.timestep = float(self.model.opt.timestep)  # s; fixed from here on (a read of `opt` costs ~1.4 µs)
         self._warnings = self.data.warning.number  # a live view of every warning's count (one read a tick)
         self.map = joint_mapping(self.model, joint_names)
         self.plant_config = PlantConfigurator(self.model, self.map.dof, self.map.actuator, tool_site)
@@ -95,10 +96,6 @@ class Sim:
     @property
     def time(self) -> float:
         return float(self.data.time)
-
-    @property
-    def timestep(self) -> float:
-        return float(self.model.opt.timestep)
 
     @property
     def plant(self) -> PlantOptions:
@@ -213,7 +210,8 @@ class Sim:
     def instability(self) -> str | None:
         """The name of MuJoCo's instability warning raised since the last reset (bad qpos, qvel or qacc: MuJoCo
         then silently resets the state to qpos0), or None."""
-        if not self._warnings[_INSTABILITY_SLICE].any():  # the common case, in one read
+        w = self._warnings
+        if not (w[_BADQACC] or w[_BADQVEL] or w[_BADQPOS]):  # the common case: three reads (0.5 µs; `any` 3.5 µs)
             return None
         for kind in _INSTABILITY:
             if self._warnings[kind] > 0:
@@ -241,7 +239,7 @@ class Sim:
 
 
 _INSTABILITY = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
-_INSTABILITY_SLICE = slice(min(map(int, _INSTABILITY)), max(map(int, _INSTABILITY)) + 1)  # 3..5: contiguous
+_BADQACC, _BADQVEL, _BADQPOS = (int(kind) for kind in _INSTABILITY)
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:

@@ -33,6 +33,7 @@ from .telemetry import LiveTelemetry
 
 RENDER_HZ = 30.0
 STATUS_EVERY = 8  # render frames per status refresh (≈ 4 Hz)
+COMPARE_FRAME_EVERY = 2  # compare mode poses its four arms every other frame (15 Hz): four times the scene updates
 PLOT_WINDOW_S = 10.0  # in-page plot: the last seconds of μ, V and V̇
 CAMERA_POSITION, CAMERA_LOOK_AT = (0.75, -1.35, 1.0), (0.15, 0.6, 0.35)  # the initial view (m)
 MAX_GOAL_DISTANCE_M = 2.0  # goals farther than this from the base are clamped onto this sphere
@@ -182,7 +183,7 @@ class ControlPanel:
     def _build_scene(self) -> None:
         scene, sim = self.server.scene, self.loop.session.sim
         scene.set_up_direction("+z")
-        scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
+        self.floor = scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
         self.robot = RobotView(scene, sim.model, sim.map.qpos)
         self.tool = scene.add_frame("/tool", axes_length=0.1, axes_radius=0.005)
         goal = self.loop.goal
@@ -315,13 +316,14 @@ class ControlPanel:
         self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
         self.loop.set_goal(goal)
 
-    @staticmethod
-    def _on_reset_view(client: viser.ClientHandle | None) -> None:
+    def _on_reset_view(self, client: viser.ClientHandle | None) -> None:
+        """This tab's camera back to the mode's initial view (compare mode's shows the four arms)."""
         if client is None:
             return
+        initial = self.server.initial_camera
         with client.atomic():
             client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.position, client.camera.look_at = CAMERA_POSITION, CAMERA_LOOK_AT
+            client.camera.position, client.camera.look_at = initial.position, initial.look_at
 
     def on_gizmo_moved(self) -> None:
         """Validate the gizmo pose a client sent (clamp or reject with a notice) and make it the goal."""
@@ -385,7 +387,8 @@ class ControlPanel:
                     self._show_compare(self.loop.compare)
                 with self.server.atomic():
                     if self._shown_compare and self.compare_view is not None:
-                        self.compare_view.render()
+                        if frame % COMPARE_FRAME_EVERY == 0:
+                            self.compare_view.render()
                         if tick is not None:
                             self.interaction.render(tick, OFFSETS[tick.command.controller])
                     elif tick is not None and tick is not last:
@@ -406,10 +409,10 @@ class ControlPanel:
                                             self.plot.order + 0.5)
         self._shown_compare = on
         self.robot.set_visible(not on)
-        self.tool.visible = not on
+        self.tool.visible = self.floor.visible = not on
         self.plot.visible = not on
         if self.compare_view is not None:
-            self.compare_view.show(on)
+            self.compare_view.show(on, (CAMERA_POSITION, CAMERA_LOOK_AT))
         if self.compare.value != on:
             self.compare.value = on
         self.controller.value = self.loop.controller_name
