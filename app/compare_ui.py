@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import viser
+from PIL import Image, ImageDraw, ImageFont
 import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES
@@ -29,6 +30,23 @@ ARM_SPACING_M = 1.0
 OFFSETS = {name: np.array([(i - len(CONTROLLER_NAMES) + 1) * ARM_SPACING_M, 0.0, 0.0])
            for i, name in enumerate(CONTROLLER_NAMES)}  # fmt: skip
 CAMERA_POSITION, CAMERA_LOOK_AT = (-0.65, -2.55, 1.9), (-0.9, 0.7, 0.25)  # the four arms in view (m)
+
+
+LABEL_WIDTH_M = 0.6
+FACING_MINUS_Y = (math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0)  # the plate upright and readable from −y (the camera)
+
+
+def name_plate(name: str, size: tuple[int, int] = (480, 120)) -> np.ndarray:
+    """The controller's name in its colour on a light plate (RGB), the label in front of its arm's base.
+
+    A textured quad, not a viser label: a label keeps a browser without a GPU rendering frames continuously
+    (four of them tripled the page's answer to a click, to ~12 s)."""
+    image = Image.new("RGB", size, (245, 245, 245))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default(size=int(size[1] * 0.55))
+    draw.rectangle((0, 0, size[0] - 1, size[1] - 1), outline=CONTROLLER_COLORS[name], width=6)
+    draw.text((size[0] / 2, size[1] / 2), name, fill=CONTROLLER_COLORS[name], font=font, anchor="mm")
+    return np.asarray(image)
 
 
 def compare_status_markdown(ticks: dict[str, Tick | None], stats: LoopStats, selected: str, epsilon: float,
@@ -89,14 +107,18 @@ class CompareView:
         self.views: dict[str, RobotView] = {}
         self.tools: dict[str, viser.FrameHandle] = {}
         self.goals: dict[str, viser.FrameHandle] = {}
+        self.labels: dict[str, viser.ImageHandle] = {}
         centre = np.mean(list(OFFSETS.values()), axis=0)
         self.floor = scene.add_grid("/compare/floor", width=len(OFFSETS) * ARM_SPACING_M + 2.0, height=3.0,
                                     cell_size=0.1, section_size=0.5, position=centre, visible=False)  # fmt: skip
         for i, name in enumerate(CONTROLLER_NAMES):
             root = f"/compare/{name}"
             self.frames[name] = scene.add_frame(root, show_axes=False, position=OFFSETS[name], visible=False)
-            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot", shadows=False)
-            scene.add_label(f"{root}/label", name, position=(0.0, -0.3, 0.02), anchor="top-center")
+            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot", shadows=False,
+                                         coarse=True)
+            self.labels[name] = scene.add_image(f"{root}/label", name_plate(name), LABEL_WIDTH_M, LABEL_WIDTH_M / 4,
+                                                format="png", position=(0.0, -0.35, 0.06), wxyz=FACING_MINUS_Y,
+                                                cast_shadow=False, receive_shadow=False)  # fmt: skip
             self.tools[name] = scene.add_frame(f"{root}/tool", axes_length=0.08, axes_radius=0.004)
             self.goals[name] = scene.add_frame(f"{root}/goal", axes_length=0.12, axes_radius=0.006)
             interaction.add_drag(MouseDrag(server, loop, self.views[name], arm=i, offset=OFFSETS[name], root=root))

@@ -33,7 +33,7 @@ from .session import RELEASE, Session, Tick
 
 STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
 SPIN_BELOW_S = 0.002  # waits shorter than this are spent yielding, not sleeping
-MAX_DUTY = 0.75  # the control thread's largest share of wall time when it falls behind (compare mode on a slow host)
+MAX_DUTY = 0.6  # the control thread's largest share of wall time when it falls behind (compare mode on a slow host)
 _RING = 4096  # ticks kept for statistics (> 1 s at 1 kHz)
 QUEUE_BYTES = 64 * 2**20  # telemetry hand-over budget: ~10 s of samples at 1 kHz
 SAMPLE_OBJECT_BYTES = 2_600  # a sample's Python objects and small arrays besides its Terms buffer (tracemalloc)

@@ -40,6 +40,17 @@ def geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
     return None
 
 
+def coarsen(mesh: trimesh.Trimesh, digits: int = 2) -> trimesh.Trimesh:
+    """`mesh` simplified by vertex clustering: vertices rounded to `digits` decimals of a metre (1 cm) merge, and
+    the faces that collapse go. Kinova's links keep their shape at about a quarter of the faces (42k → 11k)."""
+    mesh = mesh.copy()
+    mesh.merge_vertices(digits_vertex=digits)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    return mesh
+
+
 def rgb255(rgb: np.ndarray) -> tuple[int, int, int]:
     """An RGB colour in [0, 1] as 0–255 integers (a handle's `color` setter sends values unconverted)."""
     r, g, b = (int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgb)
@@ -64,11 +75,13 @@ class RobotView:
     """The arm's bodies in `scene` under `root`, posed by `update(q)`; `tool_site` is the task point."""
 
     def __init__(self, scene: viser.SceneApi, model: mujoco.MjModel, qpos_index: np.ndarray,
-                 tool_site: str = "tool", root: str = "/robot", shadows: bool = True) -> None:  # fmt: skip
-        """`shadows`: the arm casts shadows (compare mode's four arms do not: a software renderer draws each
-        shadow-casting mesh twice)."""
+                 tool_site: str = "tool", root: str = "/robot", shadows: bool = True,
+                 coarse: bool = False) -> None:  # fmt: skip
+        """`shadows`: the arm casts shadows; `coarse`: its meshes are simplified (`coarsen`). Compare mode's four
+        arms are coarse and cast none: a software renderer (a browser without a GPU) spent seconds a frame on
+        four full-detail arms, and the page then answered clicks in ~20 s (2 s without them)."""
         self.model = model
-        self.shadows = shadows
+        self.shadows, self.coarse = shadows, coarse
         self.data = mujoco.MjData(model)
         self.qpos_index = qpos_index
         self._frames: dict[int, viser.FrameHandle] = {}
@@ -93,6 +106,8 @@ class RobotView:
         mesh = geom_mesh(self.model, geom)
         if mesh is None:
             return None
+        if self.coarse:
+            mesh = coarsen(mesh)
         rgb = GHOST_RGB if opacity is not None else self.model.geom_rgba[geom, :3].astype(float)
         handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=rgb255(rgb), opacity=opacity,
                                        position=pos, wxyz=quat, cast_shadow=self.shadows and opacity is None)  # fmt: skip

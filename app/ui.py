@@ -33,7 +33,7 @@ from .telemetry import LiveTelemetry
 
 RENDER_HZ = 30.0
 STATUS_EVERY = 8  # render frames per status refresh (≈ 4 Hz)
-COMPARE_FRAME_EVERY = 2  # compare mode poses its four arms every other frame (15 Hz): four times the scene updates
+COMPARE_FRAME_EVERY = 6  # compare mode poses its four arms every third frame (10 Hz): four times the scene updates
 PLOT_WINDOW_S = 10.0  # in-page plot: the last seconds of μ, V and V̇
 CAMERA_POSITION, CAMERA_LOOK_AT = (0.75, -1.35, 1.0), (0.15, 0.6, 0.35)  # the initial view (m)
 MAX_GOAL_DISTANCE_M = 2.0  # goals farther than this from the base are clamped onto this sphere

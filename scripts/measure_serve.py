@@ -8,6 +8,7 @@ growth is reported from the end of the warm-up (`--warm-up` s into the recording
 recording was stopped and downloaded. Prints one JSON object.
 
     python3 scripts/measure_serve.py --seconds 20 [--viewer] [--no-browser] [--controller proposed]
+    python3 scripts/measure_serve.py --compare --seconds 60     # compare mode: step times per arm
     python3 scripts/measure_serve.py --seconds 1800 --rss-every 10 --warm-up 60      # a soak
 """
 
@@ -25,14 +26,15 @@ import rerun.chunk
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from tests.test_browser import ARGS, CHROMIUM, open_page  # noqa: E402
+from app.telemetry import compare_prefix  # noqa: E402
 from tests.webapp_helpers import rss_mb, start_app, wait_until  # noqa: E402
 
 
-def step_times_us(path: Path) -> np.ndarray:
-    """Every `timing/step_us` value in a recording."""
+def step_times_us(path: Path, prefix: str = "") -> np.ndarray:
+    """Every `timing/step_us` value in a recording (under `prefix`: compare mode's `compare/<controller>/`)."""
     values = []
     for chunk in rerun.chunk.RrdReader(str(path)).stream():
-        if str(chunk.entity_path) == "/timing/step_us" and not chunk.is_static:
+        if str(chunk.entity_path) == f"/{prefix}timing/step_us" and not chunk.is_static:
             batch = chunk.to_record_batch()
             column = next(n for n in batch.schema.names if n.endswith(":scalars"))
             values += [v for row in batch.column(column).to_pylist() for v in (row or [])]
@@ -66,8 +68,16 @@ def measure(app, seconds: float, rss_every: float, warm_up: float, page=None) ->
     rss_after_stop = rss_mb()
     steps = step_times_us(path)
     warm = [mb for t, mb in rss if t >= warm_up] or [rss[-1][1]]
+    arms = {arm.label: _distribution(step_times_us(path, compare_prefix(arm.label)))
+            for arm in app.loop.arms if arm.label is not None}  # fmt: skip
+    if arms:
+        steps = step_times_us(path, compare_prefix(app.loop.controller_name))
     return {
         "controller": app.loop.controller_name,
+        "compare": bool(arms),
+        "arms_step_us": arms,
+        "arms_resets": {arm.label: arm.resets for arm in app.loop.arms if arm.label is not None},
+        "tick_us": {"median": round(after.tick_median_us, 1), "p99": round(after.tick_p99_us, 1)},
         "wall_s": round(wall, 2),
         "achieved_rate_hz": round((after.ticks - before.ticks) / wall, 1),
         "realtime_factor": round((after.ticks - before.ticks) / wall * app.loop.session.dt, 3),
@@ -76,8 +86,7 @@ def measure(app, seconds: float, rss_every: float, warm_up: float, page=None) ->
         "telemetry_dropped": after.telemetry_dropped,
         "recorded_ticks": int(steps.size),
         "recording_mb": round(path.stat().st_size / 1e6, 1),
-        "step_us": {"median": round(float(np.median(steps)), 1), "p99": round(float(np.percentile(steps, 99)), 1),
-                    "max": round(float(steps.max()), 1)},
+        "step_us": _distribution(steps),
         "rss_mb": {"recording_start": rss[0][1], "after_warm_up": warm[0], "end": round(rss_end, 1),
                    "max_after_warm_up": max(warm + [round(rss_end, 1)]),
                    "growth_after_warm_up": round(rss_end - warm[0], 1),
@@ -87,17 +96,23 @@ def measure(app, seconds: float, rss_every: float, warm_up: float, page=None) ->
     }  # fmt: skip
 
 
+def _distribution(values: np.ndarray) -> dict[str, float]:
+    return {"median": round(float(np.median(values)), 1), "p99": round(float(np.percentile(values, 99)), 1),
+            "max": round(float(values.max()), 1), "count": int(values.size)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="length of the recording, s")
     parser.add_argument("--controller", default="proposed")
+    parser.add_argument("--compare", action="store_true", help="serve in compare mode (the four controllers)")
     parser.add_argument("--viewer", action="store_true", help="also open the Rerun web viewer in a tab")
     parser.add_argument("--no-browser", action="store_true", help="no browser at all")
     parser.add_argument("--rss-every", type=float, default=5.0, help="RSS sample period, s")
     parser.add_argument("--warm-up", type=float, default=10.0, help="s into the recording before RSS growth counts")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        app = start_app(Path(tmp) / "recordings", rerun=True, controller=args.controller)
+        app = start_app(Path(tmp) / "recordings", rerun=True, controller=args.controller, compare=args.compare)
         try:
             if args.no_browser:
                 result = measure(app, args.seconds, args.rss_every, args.warm_up)

@@ -95,12 +95,15 @@ def test_the_paper_preset_resets_unconstrained_while_proposed_keeps_mu(tmp_path:
 
     from tests.test_browser import ARGS, TIMEOUT_MS
 
+    target = os.environ.get("PASSIVITY_CBF_COMPARE_SCREENSHOT")
+    # A smaller page than the README's picture: software WebGL draws five arms, and the page answers faster.
+    viewport = {"width": 1200, "height": 720} if target else {"width": 960, "height": 600}
     app = start_app(tmp_path, compare=True, scenario="reachable")
     try:
         with sync_playwright() as pw:
             context = pw.chromium.launch_persistent_context(
                 str(tmp_path / "profile"), executable_path=str(CHROMIUM), args=ARGS, headless=True,
-                viewport={"width": 1200, "height": 720},
+                viewport=viewport,
             )  # fmt: skip
             context.set_default_timeout(TIMEOUT_MS)
             try:
@@ -128,7 +131,6 @@ def test_the_paper_preset_resets_unconstrained_while_proposed_keeps_mu(tmp_path:
                               " document.querySelectorAll('.mantine-Notification-root')"
                               ".forEach(n => n.style.visibility = 'hidden'); }")  # fmt: skip
                 image = screenshot(page)
-                target = os.environ.get("PASSIVITY_CBF_COMPARE_SCREENSHOT")
                 if target:
                     Image.open(io.BytesIO(page.screenshot(timeout=30_000))).quantize(192).save(target, optimize=True)
             finally:
