@@ -37,10 +37,8 @@ FACING_MINUS_Y = (math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0)  # the plate uprigh
 
 
 def name_plate(name: str, size: tuple[int, int] = (480, 120)) -> np.ndarray:
-    """The controller's name in its colour on a light plate (RGB), the label in front of its arm's base.
-
-    A textured quad, not a viser label: a label keeps a browser without a GPU rendering frames continuously
-    (four of them tripled the page's answer to a click, to ~12 s)."""
+    """The controller's name in its colour on a light plate (RGB), the label in front of its arm's base (a
+    textured quad: framed in the controller's colour, the legend of the page's plot)."""
     image = Image.new("RGB", size, (245, 245, 245))
     draw = ImageDraw.Draw(image)
     font = ImageFont.load_default(size=int(size[1] * 0.55))
@@ -107,7 +105,6 @@ class CompareView:
         self.views: dict[str, RobotView] = {}
         self.tools: dict[str, viser.FrameHandle] = {}
         self.goals: dict[str, viser.FrameHandle] = {}
-        self.labels: dict[str, viser.ImageHandle] = {}
         centre = np.mean(list(OFFSETS.values()), axis=0)
         self.floor = scene.add_grid("/compare/floor", width=len(OFFSETS) * ARM_SPACING_M + 2.0, height=3.0,
                                     cell_size=0.1, section_size=0.5, position=centre, visible=False)  # fmt: skip
@@ -116,9 +113,9 @@ class CompareView:
             self.frames[name] = scene.add_frame(root, show_axes=False, position=OFFSETS[name], visible=False)
             self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot", shadows=False,
                                          coarse=True)
-            self.labels[name] = scene.add_image(f"{root}/label", name_plate(name), LABEL_WIDTH_M, LABEL_WIDTH_M / 4,
-                                                format="png", position=(0.0, -0.35, 0.06), wxyz=FACING_MINUS_Y,
-                                                cast_shadow=False, receive_shadow=False)  # fmt: skip
+            scene.add_image(f"{root}/label", name_plate(name), LABEL_WIDTH_M, LABEL_WIDTH_M / 4, format="png",
+                            position=(0.0, -0.35, 0.06), wxyz=FACING_MINUS_Y, cast_shadow=False,
+                            receive_shadow=False)  # fmt: skip
             self.tools[name] = scene.add_frame(f"{root}/tool", axes_length=0.08, axes_radius=0.004)
             self.goals[name] = scene.add_frame(f"{root}/goal", axes_length=0.12, axes_radius=0.006)
             interaction.add_drag(MouseDrag(server, loop, self.views[name], arm=i, offset=OFFSETS[name], root=root))

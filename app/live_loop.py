@@ -4,7 +4,8 @@ against the wall clock.
 Ticks are paced by `time.perf_counter`: the thread sleeps (releasing the GIL) when it is ahead, catches
 up a bounded backlog when it is behind, and drops a backlog older than `max_lag_s` (counted). It does no
 rendering or logging: it only appends cheap records to a queue bounded in bytes that the telemetry
-thread drains (if that thread stalls, the oldest records are dropped and counted), and publishes the
+thread drains (if that thread stalls, the oldest records are dropped and counted; a loop that is behind
+schedule anyway waits for it instead, `BACKPRESSURE_BYTES`), and publishes the
 latest `Tick` for the render thread. A divergence resets that arm to q₀ with a notice.
 
 Compare mode (`set_compare`) runs four arms, one per controller, from the same q₀ and reference start, in
@@ -33,9 +34,10 @@ from .session import RELEASE, Session, Tick
 
 STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
 SPIN_BELOW_S = 0.002  # waits shorter than this are spent yielding, not sleeping
-MAX_DUTY = 0.6  # the control thread's largest share of wall time when it falls behind (compare mode on a slow host)
 _RING = 4096  # ticks kept for statistics (> 1 s at 1 kHz)
 QUEUE_BYTES = 64 * 2**20  # telemetry hand-over budget: ~10 s of samples at 1 kHz
+BACKPRESSURE_BYTES = QUEUE_BYTES // 8  # behind schedule with this much queued, the loop waits for telemetry…
+TELEMETRY_WAIT_S = 0.1  # …this long at most (the telemetry thread drains every 0.05 s)
 SAMPLE_OBJECT_BYTES = 2_600  # a sample's Python objects and small arrays besides its Terms buffer (tracemalloc)
 EVENT_OBJECT_BYTES = 200
 
@@ -373,22 +375,26 @@ class LiveLoop:
                 time.sleep(0.0 if due - now < SPIN_BELOW_S else min(due - now - SPIN_BELOW_S, 0.005))
                 continue
             behind = now - due
+            if behind > dt and self.telemetry.nbytes > BACKPRESSURE_BYTES:
+                now = self._wait_for_telemetry(now)
+                behind = now - due
             if behind > self.max_lag_s:
                 self._dropped += int(behind / dt)
                 due = now
             if self._tick(now):
                 due = time.perf_counter()  # a mode switch: the new arms start on time, nothing counts as dropped
             due += dt
-            if behind > dt:
-                self._rest(now)
 
-    def _rest(self, started: float) -> None:
-        """Behind schedule, yield the GIL for a share of the tick just run (1/MAX_DUTY − 1 of it) so that the page's
-        and telemetry's threads still get their turn: otherwise a loop that cannot keep up (four arms on a slow
-        host) ticks back to back, and the page answers clicks in tens of seconds."""
-        until = time.perf_counter() + (time.perf_counter() - started) * (1.0 / MAX_DUTY - 1.0)
-        while time.perf_counter() < until and not self._stop.is_set():
-            time.sleep(0.0)
+    def _wait_for_telemetry(self, since: float) -> float:
+        """Behind schedule anyway (four arms on a slow host), give the telemetry thread up to `TELEMETRY_WAIT_S`
+        to drain the queue rather than drop the recording's samples; the time then. On schedule the loop
+        never waits, and a stalled telemetry thread costs it at most this wait per tick."""
+        deadline = since + TELEMETRY_WAIT_S
+        while self.telemetry.nbytes > BACKPRESSURE_BYTES and not self._stop.is_set():
+            if (now := time.perf_counter()) > deadline:
+                return now
+            time.sleep(0.001)
+        return time.perf_counter()
 
     def _tick(self, now: float) -> bool:
         """One loop tick: every arm steps once; True if a mode switch happened first."""

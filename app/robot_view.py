@@ -78,8 +78,8 @@ class RobotView:
                  tool_site: str = "tool", root: str = "/robot", shadows: bool = True,
                  coarse: bool = False) -> None:  # fmt: skip
         """`shadows`: the arm casts shadows; `coarse`: its meshes are simplified (`coarsen`). Compare mode's four
-        arms are coarse and cast none: a software renderer (a browser without a GPU) spent seconds a frame on
-        four full-detail arms, and the page then answered clicks in ~20 s (2 s without them)."""
+        arms are coarse and cast none: in a browser without a GPU (software WebGL) the page's first clicks after
+        loading four full-detail arms took 20–40 s."""
         self.model = model
         self.shadows, self.coarse = shadows, coarse
         self.data = mujoco.MjData(model)

@@ -5,7 +5,9 @@ one tab shows in all. viser does not validate input, so every callback does: out
 and unknown dropdown options are clamped or reverted with a visible notice, and a goal too far from the
 base or non-finite is clamped or rejected. Callbacks run on viser's thread pool; they only talk to the
 control loop through `LiveLoop`'s thread-safe methods. A render thread (not the control thread) poses
-the arm at `RENDER_HZ` and refreshes the status and the in-page plot a few times a second.
+the arm at `RENDER_HZ` and refreshes the status and the in-page plot a few times a second. In compare mode
+(`compare_ui.py`) it draws the four arms and the status table instead; it follows the mode the control loop
+runs, whoever switched it (the toggle in any tab, `serve --compare`).
 """
 
 from __future__ import annotations

@@ -238,7 +238,8 @@ def test_shutdown_saves_an_open_recording(tmp_path: Path) -> None:
 
 
 def test_live_stream_reaches_a_rerun_viewer(tmp_path: Path) -> None:
-    """A headless Rerun viewer connected to the live proxy receives the plots and the switch event."""
+    """A headless Rerun viewer connected to the live proxy receives the plots and the switch event, then compare
+    mode's four arms under compare/<controller>/."""
     app = start_app(tmp_path / "recs", rerun=True)
     received = tmp_path / "live.rrd"
     viewer = subprocess.Popen([sys.executable, "-m", "rerun_cli", "--headless", "--port", str(free_port()),
@@ -248,13 +249,18 @@ def test_live_stream_reaches_a_rerun_viewer(tmp_path: Path) -> None:
         time.sleep(1.5)
         app.panel.controller.value = "damped_ls"
         time.sleep(1.5)
+        app.panel.compare.value = True
+        wait_until(lambda: app.loop.compare, what="compare mode")
+        time.sleep(2.0)
     finally:
         app.stop()
         viewer.send_signal(signal.SIGINT)
         viewer.wait(10)
     rows, events = rrd_contents(received)
     assert all(rows.get(p, 0) > 100 for p in PLOTS), rows
-    assert "controller → damped_ls" in events
+    assert "controller → damped_ls" in events and "compare mode: the four controllers from q₀" in events
+    for name in ("unconstrained", "damped_ls", "standard_qp", "proposed"):
+        assert rows.get(f"/compare/{name}/plots/mu", 0) > 20, (name, rows)
     for port in (app.rerun.grpc_port, app.rerun.web_port):
         assert not port_in_use("127.0.0.1", port)
 
