@@ -115,12 +115,14 @@ class Arm:
         self.session = session
         self.label = label
         self.latest: Tick | None = None  # the render thread reads this (one reference assignment per tick)
-        self.step = np.zeros(_RING)  # step time of the loop tick with the same ring index, s
+        self.step = np.full(_RING, np.nan)  # step time at the loop tick with the same ring index, s (NaN: none)
         self.fallbacks = self.resets = self.errors = self.saturated_ticks = 0
         self.last_error = ""
 
     def stats(self, recent: np.ndarray) -> ArmStats:
+        """Counters, and step times over the loop ticks in `recent` (a mask of the ring) this arm ran."""
         steps = self.step[recent] * 1e6
+        steps = steps[np.isfinite(steps)]
         n = steps.size
         return ArmStats(self.session.controller_name, float(np.median(steps)) if n else float("nan"),
                         float(np.percentile(steps, 99)) if n else float("nan"), self.fallbacks, self.resets,
@@ -417,7 +419,7 @@ class LiveLoop:
         except Exception as err:  # a bug in a controller must not kill the page: reset and say so (once)
             session.reset()
             arm.errors += 1
-            arm.step[i] = 0.0
+            arm.step[i] = np.nan
             message = f"{session.controller_name}: control step failed ({type(err).__name__}: {err}); arm reset to q₀"
             if message != arm.last_error:
                 arm.last_error = message
