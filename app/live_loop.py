@@ -130,7 +130,8 @@ class Arm:
 
 
 class LiveLoop:
-    """Runs `session` in its own thread at `session.control_rate` ticks per wall second."""
+    """Runs `session` (in compare mode, four arms: `set_compare`) in its own thread at `session.control_rate` ticks
+    per wall second. `session`, `latest` and `saturated_ticks` are the selected arm's."""
 
     def __init__(self, session: Session, max_lag_s: float = 0.05, queue_bytes: int = QUEUE_BYTES,
                  priority_boost: int = 10) -> None:  # fmt: skip
