@@ -42,10 +42,14 @@ def geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
 
 def coarsen(mesh: trimesh.Trimesh, digits: int = 2) -> trimesh.Trimesh:
     """`mesh` simplified by vertex clustering: vertices rounded to `digits` decimals of a metre (1 cm) merge, and
-    the faces that collapse go. Kinova's links keep their shape at about a quarter of the faces (42k → 11k)."""
+    the faces that collapse or flip over go (a flipped sliver shades as a dark speckle). Kinova's links keep
+    their shape at about a quarter of the faces (42k → 11k)."""
     mesh = mesh.copy()
+    normals = mesh.face_normals.copy()
     mesh.merge_vertices(digits_vertex=digits)
-    mesh.update_faces(mesh.nondegenerate_faces())
+    corners = mesh.vertices[mesh.faces]
+    area_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    mesh.update_faces(np.einsum("ij,ij->i", area_normals, normals) > 0.0)
     mesh.update_faces(mesh.unique_faces())
     mesh.remove_unreferenced_vertices()
     return mesh

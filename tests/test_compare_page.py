@@ -24,6 +24,27 @@ from tests.test_cli import scalar_series
 from tests.webapp_helpers import rrd_contents, start_app, wait_until
 
 
+def test_coarse_arms_keep_their_shape_with_a_quarter_of_the_faces() -> None:
+    """Compare mode's arms (`coarsen`): every link within its 1 cm clustering of Kinova's mesh, far fewer faces,
+    none collapsed."""
+    import mujoco
+
+    from app.robot_view import ARM_GROUP, coarsen, geom_mesh
+    from app.sim import SCENE_XML
+
+    model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    faces = coarse_faces = 0
+    for geom in range(model.ngeom):
+        mesh = geom_mesh(model, geom)
+        if model.geom_group[geom] != ARM_GROUP or model.geom_type[geom] != mujoco.mjtGeom.mjGEOM_MESH:
+            continue
+        coarse = coarsen(mesh)
+        np.testing.assert_allclose(coarse.bounds, mesh.bounds, atol=0.011)
+        assert coarse.area_faces.min() > 0.0 and abs(coarse.area - mesh.area) < 0.25 * mesh.area
+        faces, coarse_faces = faces + len(mesh.faces), coarse_faces + len(coarse.faces)
+    assert faces > 40_000 and coarse_faces < 0.3 * faces
+
+
 def all_arms_ticking(app) -> bool:
     return app.loop.compare and all(arm.latest is not None for arm in app.loop.arms)
 
