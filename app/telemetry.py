@@ -18,6 +18,8 @@ colours (`palette.py`).
 
 from __future__ import annotations
 
+import ctypes
+import signal
 import socket
 import subprocess
 import sys
@@ -26,6 +28,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 from urllib.parse import quote
 
 import numpy as np
@@ -275,7 +278,7 @@ class RerunServer:
         cmd = [str(binary), "--serve-web", "--bind", self.host, "--port", str(self.grpc_port),
                "--web-viewer-port", str(self.web_port), "--server-memory-limit", self.memory_limit, "--newest-first"]  # fmt: skip
         self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                                      start_new_session=True)  # fmt: skip
+                                      start_new_session=True, preexec_fn=_die_with_parent())  # fmt: skip
         deadline = time.monotonic() + timeout
         while not all(port_in_use(self.host, p) for p in ports):
             if self._proc.poll() is not None or time.monotonic() > deadline:
@@ -298,6 +301,18 @@ class RerunServer:
         self._log.seek(0)
         lines = self._log.read().decode(errors="replace").strip().splitlines()
         return lines[-1] if lines else "no output"
+
+
+def _die_with_parent() -> Callable[[], None] | None:
+    """For `Popen(preexec_fn=…)`: the child asks Linux to SIGTERM it when the thread that started it dies, even
+    by SIGKILL, so a killed server leaves no `rerun` holding its ports; None where there is no prctl. `prctl`
+    is looked up here, in the parent: between fork and exec the child only calls it."""
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    PR_SET_PDEATHSIG = 1
+    return lambda: prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
 
 
 def recording_path(directory: Path) -> Path:

@@ -304,6 +304,26 @@ def test_serve_stops_on_a_signal_within_two_seconds(tmp_path: Path, sig: signal.
     assert not any(port_in_use("127.0.0.1", p) for p in ports)
 
 
+def test_a_killed_server_takes_its_rerun_subprocess_with_it(tmp_path: Path) -> None:
+    """SIGKILL gives the server no chance to stop its Rerun subprocess: the kernel does (PR_SET_PDEATHSIG), so its
+    ports are free for the next `serve`."""
+    ports = [free_port() for _ in range(3)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", str(ports[0]), "--rerun-grpc-port", str(ports[1]),
+         "--rerun-web-port", str(ports[2]), "--recordings-dir", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        while "live plots at" not in (line := proc.stdout.readline()):
+            assert line or proc.poll() is None, "serve exited before serving"
+        assert port_in_use("127.0.0.1", ports[1]) and port_in_use("127.0.0.1", ports[2])
+    finally:
+        proc.kill()
+        proc.wait(5)
+    wait_until(lambda: not port_in_use("127.0.0.1", ports[1]) and not port_in_use("127.0.0.1", ports[2]), timeout=10,
+               what="the orphaned rerun subprocess to go")  # fmt: skip
+
+
 def test_serve_refuses_a_busy_rerun_port(tmp_path: Path) -> None:
     app = start_app(tmp_path, rerun=True)
     try:
