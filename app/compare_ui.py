@@ -55,7 +55,8 @@ def compare_status_markdown(ticks: dict[str, Tick | None], stats: LoopStats, sel
     behind = stats.rate_hz < 0.98 * control_rate and not stats.paused
     held = (f"  ·  ⚠ **four arms hold {stats.rate_hz:.0f} of {control_rate:.0f} Hz here** (a tick takes "
             f"{_us(stats.tick_median_us)}): the simulation runs slower than real time") if behind else ""  # fmt: skip
-    lines = [f"**Compare** four controllers, one goal; selected `{selected}`{'  ·  **paused**' if stats.paused else ''}",
+    paused = "  ·  **paused**" if stats.paused else ""
+    lines = [f"**Compare** four controllers, one goal; selected `{selected}`{paused}",
              f"**Loop** {stats.rate_hz:.0f} Hz, real-time factor {stats.realtime_factor:.2f}, tick median "
              f"{_us(stats.tick_median_us)}, p99 {_us(stats.tick_p99_us)}{held}", ""]  # fmt: skip
 

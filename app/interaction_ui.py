@@ -70,7 +70,8 @@ class MouseDrag:
     arm's base stands on the page (m) and `root` the scene node the spring line goes under (the arm's frame)."""
 
     def __init__(self, server: viser.ViserServer, loop: LiveLoop, view: RobotView, arm: int | None = None,
-                 offset: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0), root: str = "") -> None:  # fmt: skip
+                 offset: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 root: str = "") -> None:  # fmt: skip
         self.loop, self.view, self.arm = loop, view, arm
         self.offset = np.asarray(offset, dtype=float)
         self._ids = itertools.count(1)

@@ -217,7 +217,8 @@ class LiveLoop:
             else:
                 self._pending_arms = ((keep, None),)
         self._step_once.set()
-        self.notify("compare mode: the four controllers from q₀" if on else f"compare mode off: {self.controller_name} carries on")
+        off = f"compare mode off: {self.controller_name} carries on"
+        self.notify("compare mode: the four controllers from q₀" if on else off)
 
     def _take_pending_arms(self) -> None:
         """Control thread: swap in the arms a mode switch built; entering compare mode resets all of them."""

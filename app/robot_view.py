@@ -114,7 +114,8 @@ class RobotView:
             mesh = coarsen(mesh)
         rgb = GHOST_RGB if opacity is not None else self.model.geom_rgba[geom, :3].astype(float)
         handle = scene.add_mesh_simple(name, mesh.vertices, mesh.faces, color=rgb255(rgb), opacity=opacity,
-                                       position=pos, wxyz=quat, cast_shadow=self.shadows and opacity is None)  # fmt: skip
+                                       position=pos, wxyz=quat,
+                                       cast_shadow=self.shadows and opacity is None)  # fmt: skip
         if opacity is None:
             self._meshes.append((handle, rgb))
             self.body_meshes.setdefault(int(self.model.geom_bodyid[geom]), []).append(handle)

@@ -12,8 +12,8 @@ Entity paths are a contract shared by `run --record` and the web app: `plots/V`,
 (its external joint torque, 7, N·m); also `plots/tau` (7 joints), `timing/step_us`, `timing/solve_us`, `pose/tool`,
 `pose/reference`, `pose/goal` (positions, m) and `events/log` (controller switches, resets, notices).
 Compare mode (`run --compare`, `paper`, and the web app's compare mode, live and recorded) logs each
-controller's entities under `compare/<controller>/` (its `plots/*` as above) with `compare_blueprint`, which overlays the four μ, V and V̇ traces in the controllers'
-colours (`palette.py`).
+controller's entities under `compare/<controller>/` (its `plots/*` as above) with `compare_blueprint`, which
+overlays the four μ, V and V̇ traces in the controllers' colours (`palette.py`).
 """
 
 from __future__ import annotations

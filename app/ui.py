@@ -35,7 +35,7 @@ from .telemetry import LiveTelemetry
 
 RENDER_HZ = 30.0
 STATUS_EVERY = 8  # render frames per status refresh (≈ 4 Hz)
-COMPARE_FRAME_EVERY = 6  # compare mode poses its four arms every third frame (10 Hz): four times the scene updates
+COMPARE_FRAME_EVERY = 6  # compare mode poses its four arms every sixth frame (5 Hz): four times the scene updates
 PLOT_WINDOW_S = 10.0  # in-page plot: the last seconds of μ, V and V̇
 CAMERA_POSITION, CAMERA_LOOK_AT = (0.75, -1.35, 1.0), (0.15, 0.6, 0.35)  # the initial view (m)
 MAX_GOAL_DISTANCE_M = 2.0  # goals farther than this from the base are clamped onto this sphere
@@ -215,10 +215,10 @@ class ControlPanel:
         with gui.add_folder("Control"):
             self.controller = gui.add_dropdown("Controller", CONTROLLER_NAMES, initial_value=self.loop.controller_name)
             self.controller.on_update(lambda _e: self._on_controller())
-            self.compare = gui.add_checkbox("Compare", initial_value=False,
-                                            hint="the four controllers side by side, 1 m apart, from q₀ on one goal; the "
-                                                 "dropdown then selects the arm whose ledger shows and that stays on "
-                                                 "leaving")  # fmt: skip
+            self.compare = gui.add_checkbox(
+                "Compare", initial_value=False,
+                hint="the four controllers side by side, 1 m apart, from q₀ on one goal; the dropdown then selects the "
+                     "arm whose ledger shows and that stays on leaving")  # fmt: skip
             self.compare.on_update(lambda _e: self.loop.set_compare(bool(self.compare.value)))
             self.sliders = {}
             for spec in SLIDERS:

@@ -148,7 +148,8 @@ def test_the_paper_preset_resets_unconstrained_while_proposed_keeps_mu(tmp_path:
                            what=lambda: f"the page to show the reset ({resets.inner_text()!r})")  # fmt: skip
                 assert app.loop.arms[3].resets == 0
                 # The status table in view and no notification over the scene (SwiftShader's warning may stay).
-                page.evaluate("() => { document.querySelectorAll('*').forEach(e => { if (e.scrollTop) e.scrollTop = 0; });"
+                page.evaluate("() => { document.querySelectorAll('*')"
+                              ".forEach(e => { if (e.scrollTop) e.scrollTop = 0; });"
                               " document.querySelectorAll('.mantine-Notification-root')"
                               ".forEach(n => n.style.visibility = 'hidden'); }")  # fmt: skip
                 image = screenshot(page)

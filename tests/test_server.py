@@ -276,14 +276,20 @@ def test_stop_survives_a_dead_rerun_proxy(tmp_path: Path, capsys) -> None:
     assert not app.loop.running
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
-def test_serve_stops_on_a_signal_within_two_seconds(tmp_path: Path, sig: signal.Signals) -> None:
+def serve_process(recordings: Path) -> tuple[subprocess.Popen, list[int]]:
+    """`passivity-cbf serve` in a process of its own on three free ports (viser, Rerun gRPC, Rerun web)."""
     ports = [free_port() for _ in range(3)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(ports[0]), "--rerun-grpc-port", str(ports[1]),
-         "--rerun-web-port", str(ports[2]), "--recordings-dir", str(tmp_path)],
+         "--rerun-web-port", str(ports[2]), "--recordings-dir", str(recordings)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    return proc, ports
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
+def test_serve_stops_on_a_signal_within_two_seconds(tmp_path: Path, sig: signal.Signals) -> None:
+    proc, ports = serve_process(tmp_path)
     try:
         line = ""
         while "page at" not in line:
@@ -307,12 +313,7 @@ def test_serve_stops_on_a_signal_within_two_seconds(tmp_path: Path, sig: signal.
 def test_a_killed_server_takes_its_rerun_subprocess_with_it(tmp_path: Path) -> None:
     """SIGKILL gives the server no chance to stop its Rerun subprocess: the kernel does (PR_SET_PDEATHSIG), so its
     ports are free for the next `serve`."""
-    ports = [free_port() for _ in range(3)]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", str(ports[0]), "--rerun-grpc-port", str(ports[1]),
-         "--rerun-web-port", str(ports[2]), "--recordings-dir", str(tmp_path)],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
+    proc, ports = serve_process(tmp_path)
     try:
         while "live plots at" not in (line := proc.stdout.readline()):
             assert line or proc.poll() is None, "serve exited before serving"
