@@ -15,14 +15,14 @@ from typing import TYPE_CHECKING
 
 from controllers import CONTROLLER_NAMES, Params
 
-from .plant import TORQUE_LIMIT_SETS, PlantOptions
-from .scenarios import SCENARIOS
 from .usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_writable, fail
 from .warmup import ensure_compiled
+from .world.plant import TORQUE_LIMIT_SETS, PlantOptions
+from .world.scenarios import SCENARIOS
 
 if TYPE_CHECKING:
-    from .experiment import Push
-    from .runspec import RunSpec
+    from .studies.experiment import Push
+    from .studies.runspec import RunSpec
 
 
 class _Parser(argparse.ArgumentParser):
@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--live-every", type=int, default=DEFAULT_LIVE_EVERY, choices=range(1, 101), metavar="N",
                        help="stream every Nth tick live to Rerun (default %(default)s; recordings keep every tick)")
 
-    from .sweep.command import add_parser as add_sweep_parser
+    from .studies.sweep.command import add_parser as add_sweep_parser
 
     add_sweep_parser(sub, _finite)
 
@@ -130,7 +130,7 @@ def _add_plant_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _pushes(args: argparse.Namespace) -> tuple[Push, ...]:
-    from .experiment import Push
+    from .studies.experiment import Push
 
     pushes = []
     for values in args.push or ():
@@ -141,7 +141,7 @@ def _pushes(args: argparse.Namespace) -> tuple[Push, ...]:
 
 
 def _drags(args: argparse.Namespace) -> tuple:
-    from .experiment import Drag
+    from .studies.experiment import Drag
 
     drags = []
     for values in args.drag or ():
@@ -153,7 +153,7 @@ def _drags(args: argparse.Namespace) -> tuple:
 
 def run_spec(args: argparse.Namespace) -> RunSpec:
     """The RunSpec that `run`'s options describe; UsageError naming the option if one is invalid."""
-    from .runspec import RunSpec, SpecError
+    from .studies.runspec import RunSpec, SpecError
 
     if getattr(args, "compare", False) and args.controller is not None:
         raise fail("--compare", "runs all four controllers: drop --controller")
@@ -170,7 +170,8 @@ def run_spec(args: argparse.Namespace) -> RunSpec:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import runspec, telemetry
+    from .studies import runspec
+    from . import telemetry
 
     spec = run_spec(args)
     for option, path in (("--summary", args.summary), ("--record", args.record)):
@@ -222,7 +223,7 @@ def _compare_progress(quiet: bool, duration: float):  # noqa: ANN202
 
 def _run_compare(spec: RunSpec, args: argparse.Namespace) -> int:
     """`run --compare`: the four controllers, their table on stdout, one summary file and one recording."""
-    from .compare import paper_table, run_compare
+    from .studies.compare import paper_table, run_compare
 
     result = run_compare(spec, record=args.record, on_progress=_compare_progress(args.quiet, spec.duration))
     if args.summary is not None:
@@ -234,9 +235,9 @@ def _run_compare(spec: RunSpec, args: argparse.Namespace) -> int:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     """`paper --out DIR`: the paper's experiment (its scenario and defaults) for the four controllers."""
-    from .compare import paper_table, run_compare
-    from .figures import write_paper_figures
-    from .runspec import RunSpec, SpecError
+    from .studies.compare import paper_table, run_compare
+    from .studies.figures import write_paper_figures
+    from .studies.runspec import RunSpec, SpecError
 
     try:
         spec = RunSpec(scenario="paper", duration=args.duration)
@@ -313,16 +314,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             return cmd_run(args)
         if args.command == "sweep":
-            from .sweep.command import cmd_sweep
+            from .studies.sweep.command import cmd_sweep
 
             return cmd_sweep(args, sys.argv[1:] if argv is None else argv)
         if args.command == "serve":
-            from .server import serve
+            from .web.server import serve
 
             return serve(args)
         if args.command == "paper":
             return cmd_paper(args)
-        from .bench import main as bench_main
+        from .studies.bench import main as bench_main
 
         return bench_main(args)
     except UsageError as err:

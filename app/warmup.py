@@ -20,8 +20,8 @@ MESSAGE = "compiling controller kernels (first start only, ~30 s)…"
 def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None) -> None:
     """Run one discarded step of each controller, which compiles every kernel (or loads it from numba's
     cache); `progress(i, n, name)` is called before each of the n controllers."""
-    from .scenarios import get_scenario
-    from .session import Session
+    from .world.scenarios import get_scenario
+    from .world.session import Session
 
     session = None
     for i, name in enumerate(CONTROLLER_NAMES):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.scenarios import Q0_PAPER
-from app.sim import ROBOT_XML, Sim
+from app.world.scenarios import Q0_PAPER
+from app.world.sim import ROBOT_XML, Sim
 from controllers import RobotModel
 
 

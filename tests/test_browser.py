@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.scenarios import SCENARIOS
-from app.ui import CAMERA_LOOK_AT, CAMERA_POSITION
+from app.world.scenarios import SCENARIOS
+from app.web.ui import CAMERA_LOOK_AT, CAMERA_POSITION
 from tests.webapp_helpers import rrd_contents, start_app
 from tests.webapp_helpers import wait_until as _wait_until
 

@@ -11,9 +11,9 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from app.compare import paper_table, run_compare
+from app.studies.compare import paper_table, run_compare
 from app.palette import CONTROLLER_COLORS
-from app.runspec import RunSpec, execute
+from app.studies.runspec import RunSpec, execute
 from controllers import CONTROLLER_NAMES
 
 from .test_cli import cli, scalar_series

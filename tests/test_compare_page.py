@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.compare_ui import OFFSETS
-from app.scenarios import SCENARIOS
+from app.web.compare_ui import OFFSETS
+from app.world.scenarios import SCENARIOS
 from app.telemetry import compare_prefix
 from controllers import CONTROLLER_NAMES
 from tests.test_browser import CHROMIUM, open_page, pick, screenshot
@@ -29,8 +29,8 @@ def test_coarse_arms_keep_their_shape_with_a_quarter_of_the_faces() -> None:
     none collapsed."""
     import mujoco
 
-    from app.robot_view import ARM_GROUP, coarsen, geom_mesh
-    from app.sim import SCENE_XML
+    from app.web.robot_view import ARM_GROUP, coarsen, geom_mesh
+    from app.world.sim import SCENE_XML
 
     model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
     faces = coarse_faces = 0

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.scenarios import Q0_PAPER
+from app.world.scenarios import Q0_PAPER
 from controllers import (
     CONTROLLER_NAMES,
     Goal,
@@ -44,7 +44,7 @@ NONSINGULAR = [(q, v) for q, v in random_states(40, seed=7, spread=0.8)][:20]
 @pytest.fixture(scope="module")
 def paper_states() -> list:
     """States along the first 4 s of the paper run under the proposed controller (rows bind on most)."""
-    from app.bench import collect_states
+    from app.studies.bench import collect_states
 
     return collect_states(40, duration_s=4.0)
 
@@ -250,9 +250,9 @@ def test_failed_qp_falls_back(robot: RobotModel) -> None:
 def test_fallback_is_stable_in_closed_loop() -> None:
     """Every QP of a 1 s run fails (w1 = w2 = 1e308 overflow AᵀA to inf, refused before piqp): the fallback alone
     must keep the arm bounded and slow it down, at 1 kHz and at 300 Hz."""
-    from app import experiment
-    from app.scenarios import get_scenario
-    from app.session import Session
+    from app.studies import experiment
+    from app.world.scenarios import get_scenario
+    from app.world.session import Session
 
     for rate in (1000.0, 300.0):
         session = Session(get_scenario("paper"), params=PARAMS.with_(w1=1e308, w2=1e308), control_rate=rate)

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app import experiment
-from app.scenarios import get_scenario
-from app.session import Session
+from app.studies import experiment
+from app.world.scenarios import get_scenario
+from app.world.session import Session
 from controllers import Goal
 
 pytestmark = pytest.mark.slow
@@ -131,7 +131,7 @@ def test_mujoco_instability_is_divergence() -> None:
 def test_qp_torque_limits_keep_tau_inside_the_gen3_box() -> None:
     """With the Gen3's motor limits as QP rows (`--qp-torque-limits`) the proposed controller's τ stays inside
     them where the plant would otherwise clamp it; the run keeps the promise and reports the plant it had."""
-    from app.plant import PlantOptions
+    from app.world.plant import PlantOptions
 
     session = Session(get_scenario("paper"), controller_name="proposed", plant=PlantOptions(torque_limits="gen3"),
                       qp_torque_limits=True)  # fmt: skip

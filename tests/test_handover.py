@@ -8,11 +8,11 @@ import tracemalloc
 import pytest
 from tests.webapp_helpers import wait_until
 
-from app.handover import BoundedQueue
-from app.live_loop import Event, LiveLoop, Sample, item_bytes
-from app.scenarios import get_scenario
-from app.session import Session
-from app.ui import status_markdown
+from app.web.handover import BoundedQueue
+from app.web.live_loop import Event, LiveLoop, Sample, item_bytes
+from app.world.scenarios import get_scenario
+from app.world.session import Session
+from app.web.ui import status_markdown
 
 
 def test_queue_drops_the_oldest_beyond_its_budget_and_counts_them() -> None:

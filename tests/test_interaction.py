@@ -1,5 +1,5 @@
-"""The mouse spring (app/drag.py) against MuJoCo's formula, and the page's interaction logic
-(app/interaction_ui.py) against a real viser server and control loop, without a browser; the ledger in
+"""The mouse spring (app/world/drag.py) against MuJoCo's formula, and the page's interaction logic
+(app/web/interaction_ui.py) against a real viser server and control loop, without a browser; the ledger in
 `run --record`."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from app.drag import MAX_FORCE_N, ActiveDrag, Spring
-from app.sim import Sim
+from app.world.drag import MAX_FORCE_N, ActiveDrag, Spring
+from app.world.sim import Sim
 from tests.conftest import random_states
 from tests.test_cli import cli, scalar_series
 from tests.webapp_helpers import start_app, wait_until

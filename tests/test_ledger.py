@@ -1,4 +1,4 @@
-"""The passivity ledger (app/ledger.py): exact with no external force, S against MuJoCo's own forces, and
+"""The passivity ledger (app/world/ledger.py): exact with no external force, S against MuJoCo's own forces, and
 the margin under pushes.
 
 Observed (3 s runs, 1 kHz): with no external force L ≤ 0 exactly (max L = 0, V never rises) for proposed
@@ -16,12 +16,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from app import experiment
-from app.drag import Spring
-from app.plant import PlantOptions
-from app.scenarios import Q0_PAPER, Scenario, get_scenario
-from app.session import RELEASE, Session
-from app.sim import ROBOT_XML
+from app.studies import experiment
+from app.world.drag import Spring
+from app.world.plant import PlantOptions
+from app.world.scenarios import Q0_PAPER, Scenario, get_scenario
+from app.world.session import RELEASE, Session
+from app.world.sim import ROBOT_XML
 from controllers import RobotModel
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from app.sim import ROBOT_XML, Sim, joint_mapping
+from app.world.sim import ROBOT_XML, Sim, joint_mapping
 from controllers import RobotModel, Terms
 
 from .conftest import random_states

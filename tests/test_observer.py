@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from app.plant import PlantOptions
-from app.scenarios import get_scenario
-from app.session import Session
+from app.world.plant import PlantOptions
+from app.world.scenarios import get_scenario
+from app.world.session import Session
 from controllers import Goal
 from controllers.observer import DisturbanceFilter
 

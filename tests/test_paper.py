@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from app import experiment
-from app.scenarios import get_scenario
-from app.session import Session
+from app.studies import experiment
+from app.world.scenarios import get_scenario
+from app.world.session import Session
 
 pytestmark = pytest.mark.slow
 

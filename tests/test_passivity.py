@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.scenarios import Q0_PAPER
-from app.sim import Sim
+from app.world.scenarios import Q0_PAPER
+from app.world.sim import Sim
 from controllers import Goal, Params, ReferenceState, RobotModel
 from controllers.passivity import task_error
 from controllers.reference import pose_error

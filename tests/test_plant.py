@@ -1,4 +1,4 @@
-"""Plant options (app/plant.py): model error and torque limits in the MuJoCo plant only, checked against
+"""Plant options (app/world/plant.py): model error and torque limits in the MuJoCo plant only, checked against
 MuJoCo itself; and `passivity-cbf run` with them through the real command line."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from app.plant import PlantError, PlantOptions, merge_point_mass
-from app.sim import SCENE_XML, Sim
+from app.world.plant import PlantError, PlantOptions, merge_point_mass
+from app.world.sim import SCENE_XML, Sim
 from tests.conftest import random_states
 from tests.test_cli import cli
 

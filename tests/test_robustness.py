@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.experiment import Drag, Push
-from app.runspec import RunSpec, execute
+from app.studies.experiment import Drag, Push
+from app.studies.runspec import RunSpec, execute
 
 pytestmark = pytest.mark.slow
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from app.cli import build_parser, main, run_spec
-from app.experiment import Push
-from app.runspec import RunSpec, SpecError, execute
+from app.studies.experiment import Push
+from app.studies.runspec import RunSpec, SpecError, execute
 
 
 def tool_positions(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, dict]:

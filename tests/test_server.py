@@ -19,10 +19,10 @@ import pytest
 import rerun.chunk
 from tests.webapp_helpers import free_port, rrd_contents, rrd_times, start_app, wait_until
 
-from app.scenarios import SCENARIOS
-from app.telemetry import port_in_use
-from app.robot_view import matrix_from_quat, singularity_tint
-from app.ui import MAX_GOAL_DISTANCE_M, clamp_goal
+from app.world.scenarios import SCENARIOS
+from app.web.live_telemetry import port_in_use
+from app.web.robot_view import matrix_from_quat, singularity_tint
+from app.web.ui import MAX_GOAL_DISTANCE_M, clamp_goal
 
 PLOTS = ("/plots/V", "/plots/Vdot", "/plots/mu", "/plots/epsilon")
 

@@ -19,11 +19,11 @@ import pytest
 from rerun.chunk import RrdReader
 
 from app.cli import build_parser, main
-from app.runspec import RunSpec
-from app.sweep.axes import MIN_GOAL_Z, SHELL_CENTRE, GoalsError, Task, file_goals, grid_goals, random_goals
-from app.sweep.command import tasks_from_args
-from app.sweep.pool import LocalPool
-from app.sweep.worker import CRASH_ENV, spec_of
+from app.studies.runspec import RunSpec
+from app.studies.sweep.axes import MIN_GOAL_Z, SHELL_CENTRE, GoalsError, Task, file_goals, grid_goals, random_goals
+from app.studies.sweep.command import tasks_from_args
+from app.studies.sweep.pool import LocalPool
+from app.studies.sweep.worker import CRASH_ENV, spec_of
 from controllers import CONTROLLER_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,9 +12,9 @@ os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 ray = pytest.importorskip("ray")
 
 from app.cli import build_parser  # noqa: E402
-from app.sweep.command import tasks_from_args  # noqa: E402
-from app.sweep.ray_pool import RayPool  # noqa: E402
-from app.sweep.worker import CRASH_ENV  # noqa: E402
+from app.studies.sweep.command import tasks_from_args  # noqa: E402
+from app.studies.sweep.ray_pool import RayPool  # noqa: E402
+from app.studies.sweep.worker import CRASH_ENV  # noqa: E402
 from controllers import CONTROLLER_NAMES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

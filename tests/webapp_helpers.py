@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from app.server import App, ServeOptions
+from app.web.server import App, ServeOptions
 
 
 def free_port() -> int:

@@ -20,7 +20,7 @@ from typing import Any
 from .axes import Task
 from .worker import CRASH_ENV, error_row, run_task, warm_up
 
-ROOT = Path(__file__).resolve().parents[2]  # the checkout holding app/, controllers/ and assets/
+ROOT = Path(__file__).resolve().parents[3]  # the checkout holding app/, controllers/ and assets/
 EXCLUDES = [".git", "**/__pycache__", "recordings", "sweeps", "*.rrd", "*.parquet", "*.jsonl", "docs", ".ci"]
 POLL_S = 0.25
 

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .drag import MAX_FORCE_N, Spring
-from .ledger import ENERGY_FLOOR_J
-from .session import RELEASE, Session, Tick
+from ..world.drag import MAX_FORCE_N, Spring
+from ..world.ledger import ENERGY_FLOOR_J
+from ..world.session import RELEASE, Session, Tick
 
 VDOT_TOLERANCE = 1e-6  # V̇ above this counts as a passivity violation, W
 MU_TOLERANCE = 1e-6  # μ below ε by more than this counts (the CBF holds μ at ε up to solver round-off)
@@ -35,7 +35,7 @@ class Push:
 class Drag:
     """A scripted mouse-spring pull on the last link (the page's Ctrl-drag, as a script): grabbed at the tool
     point at simulated time `t` (s), its target moved by `offset` (m, world frame) over `ramp` s, held there for
-    `hold` s, then let go. The spring is MuJoCo's (`app/drag.py`), its force capped at `max_force` N."""
+    `hold` s, then let go. The spring is MuJoCo's (`app/world/drag.py`), its force capped at `max_force` N."""
 
     t: float
     offset: tuple[float, float, float]

@@ -14,7 +14,7 @@ also holds the body at the orientation it had when grabbed:
 
 The force is capped at the spring's `max_force` (at most `MAX_FORCE_N` from the page; the torque at
 `MAX_TORQUE_NM`) and applied at the grab point with
-`mujoco.mj_applyFT` into `qfrc_applied`. No viser here: the page side is in `interaction_ui.py`.
+`mujoco.mj_applyFT` into `qfrc_applied`. No viser here: the page side is in `app/web/interaction_ui.py`.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from typing import Any
 from .axes import Task
 
 CRASH_ENV = "PASSIVITY_CBF_SWEEP_CRASH_KEYS"
-CODE = str(Path(__file__).resolve().parents[2])  # the directory this worker imported app/ from
+CODE = str(Path(__file__).resolve().parents[3])  # the directory this worker imported app/ from
 
 
 def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:

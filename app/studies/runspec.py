@@ -20,10 +20,10 @@ from typing import Any
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError, Params
 
+from ..world.plant import PlantError, PlantOptions
+from ..world.scenarios import SCENARIOS, get_scenario
+from ..world.session import MAX_PUSH_DURATION, MAX_PUSH_FORCE, Session, Tick, check_push, plant_substeps
 from .experiment import Drag, Push
-from .plant import PlantError, PlantOptions
-from .scenarios import SCENARIOS, get_scenario
-from .session import MAX_PUSH_DURATION, MAX_PUSH_FORCE, Session, Tick, check_push, plant_substeps
 
 Vec3 = tuple[float, float, float]
 _PARAMS = Params()
@@ -57,7 +57,7 @@ class RunSpec:
     sim_dt: float = 0.001
     pushes: tuple[Push, ...] = ()
     drags: tuple[Drag, ...] = ()
-    payload_kg: float = 0.0  # the plant's model error (app/plant.py); the controller's model never changes
+    payload_kg: float = 0.0  # the plant's model error (app/world/plant.py); the controller's model never changes
     joint_damping: float = 0.0
     joint_friction: float = 0.0
     torque_limits: str | None = None

@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import NullLocator, SymmetricalLogLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..palette import CONTROLLER_COLORS, EPSILON_COLOR, hex_color  # noqa: E402
 from .compare import CompareResult  # noqa: E402
-from .palette import CONTROLLER_COLORS, EPSILON_COLOR, hex_color  # noqa: E402
 
 PANELS = (("mu", "manipulability μ", "linear"), ("V", "storage V (J)", "log"), ("Vdot", "V̇ (W)", "symlog"),
           ("tau_norm", "‖τ‖ (N·m)", "log"))  # fmt: skip

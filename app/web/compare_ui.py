@@ -20,11 +20,11 @@ import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES
 
+from ..palette import CONTROLLER_COLORS, EPSILON_COLOR, hex_color
+from ..world.session import Tick
 from .interaction_ui import InteractionPanel, MouseDrag
 from .live_loop import LiveLoop, LoopStats, Notice
-from .palette import CONTROLLER_COLORS, EPSILON_COLOR, hex_color
 from .robot_view import RobotView, quat_from_matrix, singularity_tint
-from .session import Tick
 
 ARM_SPACING_M = 1.0
 OFFSETS = {name: np.array([(i - len(CONTROLLER_NAMES) + 1) * ARM_SPACING_M, 0.0, 0.0])

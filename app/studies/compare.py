@@ -17,9 +17,9 @@ import numpy as np
 
 from controllers import CONTROLLER_NAMES
 
-from . import telemetry
+from .. import telemetry
+from ..world.session import Tick
 from .runspec import RunSpec, execute
-from .session import Tick
 
 
 @dataclass

@@ -20,10 +20,10 @@ from typing import Any, TextIO
 
 from controllers import CONTROLLER_NAMES, Params
 
-from ..plant import TORQUE_LIMIT_SETS
+from ...usage import fail
+from ...world.plant import TORQUE_LIMIT_SETS
+from ...world.scenarios import SCENARIOS
 from ..runspec import RunSpec, SpecError
-from ..scenarios import SCENARIOS
-from ..usage import fail
 from . import report
 from .axes import GoalsError, Task, build_tasks, parse_goals
 from .store import RunStore
@@ -163,7 +163,7 @@ def make_backend(args: argparse.Namespace, controllers: list[str]):
 
 def write_outputs(store: RunStore, rows: list[dict[str, Any]], n_worst: int) -> str:
     """runs.parquet, report.md and sweep.rrd from every row in the directory; returns the report."""
-    from .. import telemetry
+    from ... import telemetry
 
     store.export_parquet(rows)
     text = report.markdown(rows, n_worst)

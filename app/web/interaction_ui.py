@@ -2,7 +2,7 @@
 tool, the passivity ledger's plot and status, and the plant (model error, torque limits) controls. `ControlPanel` builds one `InteractionPanel` and calls
 its `render` / `refresh` / `status_lines`; everything else about these features lives here.
 
-Mouse spring (physics in `drag.py`): Ctrl + left-drag on any link of the arm grabs the point under the
+Mouse spring (physics in `app/world/drag.py`): Ctrl + left-drag on any link of the arm grabs the point under the
 cursor; Ctrl + Shift + left-drag also holds the link's orientation. Plain drags orbit the camera (viser
 only routes a drag to a node's callback when its modifier matches). The grab point is taken in the
 body's frame from the pose the page showed when it was grabbed; the cursor target follows viser's drag
@@ -24,11 +24,11 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from .drag import MAX_FORCE_N, Spring
+from ..world.drag import MAX_FORCE_N, Spring
+from ..world.plant import PlantError, PlantOptions
+from ..world.session import Session, Tick
 from .live_loop import LiveLoop
-from .plant import PlantError, PlantOptions
 from .robot_view import RobotView
-from .session import Session, Tick
 
 SPRING_RGB = (255, 140, 0)
 FORCE_RGB = (200, 30, 160)

@@ -20,13 +20,13 @@ from pathlib import Path
 
 import viser
 
+from ..usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_memory_limit, check_positive, fail
+from ..warmup import ensure_compiled
+from ..world.scenarios import get_scenario
+from ..world.session import Session
 from .live_loop import LiveLoop
-from .scenarios import get_scenario
-from .session import Session
-from .telemetry import LiveTelemetry, RerunServer, live_recording
+from .live_telemetry import LiveTelemetry, RerunServer, live_recording
 from .ui import ControlPanel
-from .usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_memory_limit, check_positive, fail
-from .warmup import ensure_compiled
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,12 @@ import numpy as np
 
 from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, reference_input
 
-from . import experiment, telemetry
-from .scenarios import get_scenario
-from .session import Session
-from .usage import check_positive, check_writable
-from .warmup import ensure_compiled
+from .. import telemetry
+from ..usage import check_positive, check_writable
+from ..warmup import ensure_compiled
+from ..world.scenarios import get_scenario
+from ..world.session import Session
+from . import experiment
 
 
 @dataclass(frozen=True)

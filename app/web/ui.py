@@ -25,13 +25,13 @@ import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError
 
+from ..world.scenarios import SCENARIOS
+from ..world.session import Tick
 from .compare_ui import OFFSETS, CompareView, compare_status_markdown
 from .interaction_ui import InteractionPanel
 from .live_loop import LiveLoop, LoopStats, Notice
+from .live_telemetry import LiveTelemetry
 from .robot_view import RobotView, matrix_from_quat, quat_from_matrix, singularity_tint
-from .scenarios import SCENARIOS
-from .session import Tick
-from .telemetry import LiveTelemetry
 
 RENDER_HZ = 30.0
 STATUS_EVERY = 8  # render frames per status refresh (≈ 4 Hz)

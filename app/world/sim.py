@@ -18,7 +18,7 @@ import numpy as np
 from .drag import ActiveDrag, Spring, SpringWrench
 from .plant import PlantConfigurator, PlantOptions
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets" / "kinova_gen3"
+ASSETS = Path(__file__).resolve().parents[2] / "assets" / "kinova_gen3"
 ROBOT_XML = ASSETS / "gen3.xml"
 SCENE_XML = ASSETS / "scene.xml"
 

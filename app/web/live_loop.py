@@ -27,10 +27,10 @@ import numpy as np
 
 from controllers import CONTROLLER_NAMES, Goal, Params, check_controller
 
-from .drag import Spring
+from ..world.drag import Spring
+from ..world.plant import PlantOptions
+from ..world.session import RELEASE, Session, Tick
 from .handover import BoundedQueue
-from .plant import PlantOptions
-from .session import RELEASE, Session, Tick
 
 STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
 SPIN_BELOW_S = 0.002  # waits shorter than this are spent yielding, not sleeping
