@@ -23,7 +23,7 @@ that error loop's matrix is I − (G M_p⁻¹ Gᵀ)(G M⁻¹ Gᵀ)⁻¹, whose e
 the mismatch dies out. Any other metric W breaks that (G (M⁻¹ − M_p⁻¹) M W⁻¹ Gᵀ (G W⁻¹ Gᵀ)⁻¹ can exceed 1).
 Measured: with I_a = 0.01 kg·m² added to M's wrist diagonal (M₇₇ ≈ 6e-4 kg·m²), a 120 N drag on an arm
 carrying 2.5 kg sent 3 of 30 runs past 20 rad/s (131 rad/s, 5.8e3 N·m: a joint-speed row predicted +205
-rad/s² for joint 5 while the plant did −1750) and one 4 kg run to 23 rad/s; with M, 200/200 and 0/200 (README).
+rad/s² for joint 5 while the plant did −1750) and one 4 kg run to 23 rad/s; with M, 200/200 and 0/200 (docs/guarantees.md).
 The alternatives measured worse too:
 - ‖r‖² in N and N·m weighs angular errors by the angular Λ, ~4 orders of magnitude below the linear one; where
   a row bound, the QP bought it with wrist accelerations of ~1000 rad/s² alternating from tick to tick (V rose

@@ -54,7 +54,7 @@ def test_proposed_on_paper_at_every_rate(rate: float) -> None:
 
 def test_proposed_on_random_goals() -> None:
     """30 seeded goals in the 0.3–1.6 m shell, 5 s each at 1 kHz from the paper's q₀ (the full 200-goal figures
-    are in the README): every run keeps the promise and never reaches a joint range."""
+    are in docs/studies.md): every run keeps the promise and never reaches a joint range."""
     for k, goal in enumerate(random_goals(30, seed=2026)):
         session = Session(get_scenario("paper"), controller_name="proposed", goal=goal)
         s = experiment.run(session, 5.0)

@@ -1,5 +1,5 @@
 """What the model does not know: pushes, the mouse spring, payloads, the slider corners and the motors' limits,
-one seeded closed-loop case per root cause the issue measured (the wide study is `passivity-cbf sweep`; README).
+one seeded closed-loop case per root cause the issue measured (the wide study is `passivity-cbf sweep`; docs/guarantees.md).
 
 Each case failed on main 3ad86d2: the payload ran away (joint speed, 0.97–1.95 s), the pushes at the barrier
 reached 10⁴ N·m and 10² rad/s, the overhead spring supplied a ledger L of 80 J, w₁ = 10³ diverged at 0.54 s on
@@ -15,7 +15,7 @@ from app.studies.runspec import RunSpec, execute
 
 pytestmark = pytest.mark.slow
 
-# Push directions (world frame) none of the guarantee tests or the README's studies use.
+# Push directions (world frame) none of the guarantee tests or the documented studies (docs/) use.
 DIRECTIONS = np.array([(0.42, 0.81, -0.41), (-0.73, 0.12, 0.67), (0.05, -0.93, -0.36)])
 DIRECTIONS /= np.linalg.norm(DIRECTIONS, axis=1)[:, None]
 
@@ -91,7 +91,7 @@ def test_the_overhead_spring_supplies_what_the_ledger_sees() -> None:
 def test_the_issues_w1_corner_is_bounded() -> None:
     """w₁ = 10³ on `paper` diverged at 0.54 s: with u_r dear the μ and V̇ rows were bought with (nearly free)
     null-space acceleration. Now the correction is priced in the inertia metric and every joint's speed is
-    a barrier. (The page now stops at w₁ = 1 and w₂ ≥ 10: at this ratio the loop still creates energy, ~0.06 J; README.)"""
+    a barrier. (The page now stops at w₁ = 1 and w₂ ≥ 10: at this ratio the loop still creates energy, ~0.06 J; docs/guarantees.md.)"""
     s = execute(RunSpec(scenario="paper", duration=4.0, w1=1000.0))
     assert not s["diverged"] and s["qp_failures"] == 0 and s["max_joint_speed"] <= 20.0
     assert s["steps_vdot_positive"] == 0 and s["min_mu"] >= 0.98 * s["epsilon"]

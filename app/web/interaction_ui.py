@@ -35,7 +35,7 @@ FORCE_RGB = (200, 30, 160)
 FORCE_ARROW_M_PER_N = 0.005  # arrow length per newton of estimated force (60 N: 0.3 m)
 FORCE_ARROW_MIN_N = 1.0  # below this the arrow is hidden (the estimate of an unpushed arm is ~0.01 N)
 LEDGER_WINDOW = 300  # plot points (10 s at the render rate)
-MAX_PAGE_PAYLOAD_KG = 4.0  # the Gen3's rated payload; every guarantee held on 200 random goals at 1, 2, 3 and 4 kg (README)
+MAX_PAGE_PAYLOAD_KG = 4.0  # the Gen3's rated payload; every guarantee held on 200 random goals at 1, 2, 3 and 4 kg (docs/guarantees.md)
 
 
 class ForceArrow:
@@ -179,7 +179,7 @@ class InteractionPanel:
             self.payload = gui.add_slider("Payload (kg)", min=0.0, max=MAX_PAGE_PAYLOAD_KG, step=0.1,
                                           initial_value=plant.payload_kg,
                                           hint="point mass at the tool, plant only, applied at the next reset; at most 4 kg (the Gen3's rated "
-                                               "payload), where 200 of 200 random goals kept every guarantee (README, robustness)")  # fmt: skip
+                                               "payload), where 200 of 200 random goals kept every guarantee (docs/guarantees.md, robustness)")  # fmt: skip
             self.damping = gui.add_slider("Joint damping", min=0.0, max=2.0, step=0.05, initial_value=plant.joint_damping,
                                           hint="N·m·s/rad on every joint, plant only; at the next reset")  # fmt: skip
             self.friction = gui.add_slider("Joint friction", min=0.0, max=2.0, step=0.05,

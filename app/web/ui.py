@@ -45,8 +45,8 @@ PUSH_DIRECTIONS = {"random": None, "+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 
 PUSH_DURATION_S = 0.2
 NOTICE_CHARS = 48  # the status shows the latest notice on one line; the Notices folder has them in full
 
-# The largest 0.2 s push the proposed controller recovers from on every scenario (README, "Pushes": 80 N on
-# `paper`, 60 N on `reachable` and `overhead`; beyond, some directions blow it up).
+# The largest 0.2 s push of the robustness study: 200 of 200 random goals kept every guarantee under 60 N pushes in
+# random directions (docs/guarantees.md, "Pushes, drags and payloads").
 MAX_PUSH_N = 60.0
 
 @dataclass(frozen=True, slots=True)
@@ -77,7 +77,7 @@ SLIDERS = (
                hint="weight of ‖u_r − u_nom‖² (proposed); at most 1, so that with w2 ≥ 10 the reference stays cheaper "
                     "than the arm: where it was dearer the V̇ row was met with the arm's acceleration, alternating from "
                     "tick to tick (±5000 rad/s² on the wrist at w1/w2 = 10⁴), and the sampled loop created energy "
-                    "(0.08 J at w1 = w2 = 1 with kp_ref 20, against ≤ 2 mJ at w2 ≥ 10; README, robustness)"),  # fmt: skip
+                    "(0.08 J at w1 = w2 = 1 with kp_ref 20, against ≤ 2 mJ at w2 ≥ 10; docs/guarantees.md, slider ranges)"),  # fmt: skip
     SliderSpec("w2 (log₁₀)", "w2", 1.0, 3.0, 0.1, log=True,
                hint="weight of the arm's correction to eq. 9 (task residual and null-space motion); at least 10 (see w1)"),
     SliderSpec("kp_ref", "kp_ref", 0.5, 20.0, 0.5,
