@@ -89,6 +89,33 @@ def cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def mat_vec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A x in a plain loop: at these sizes (≤ 13) a BLAS call costs more than the arithmetic."""
+    n, k = A.shape
+    out = np.empty(n)
+    for i in range(n):
+        s = 0.0
+        for c in range(k):
+            s += A[i, c] * x[c]
+        out[i] = s
+    return out
+
+
+@kernel
+def mat_mat(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B in a plain loop (see `mat_vec`)."""
+    n, k = A.shape
+    m = B.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for c in range(k):
+            a = A[i, c]
+            for j in range(m):
+                out[i, j] += a * B[c, j]
+    return out
+
+
+@kernel
 def a_bt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A Bᵀ: every entry is a dot product of two contiguous rows."""
     n, k = A.shape

@@ -91,6 +91,11 @@ def tool_force(terms: Terms, tau: np.ndarray) -> np.ndarray:
     return _tool_force(terms.packed, terms.layout.dtype, tau)
 
 
+def tool_force_distance(terms: Terms, tau_a: np.ndarray, tau_b: np.ndarray) -> float:
+    """‖J̄ᵀ(τ_a − τ_b)‖ (linear part, N): how far apart the tool forces of two joint torques are (one call a tick)."""
+    return _tool_force_distance(terms.packed, terms.layout.dtype, tau_a, tau_b)
+
+
 @kernel
 def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN001, ANN202
     """One observer update in place: the residual e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1} filtered
@@ -134,3 +139,8 @@ def _tool_force(packed, layout, tau):  # noqa: ANN001, ANN202
     for j in range(tau.shape[0]):
         force += t.Jbar[j, :3] * tau[j]
     return force
+
+
+@kernel
+def _tool_force_distance(packed, layout, tau_a, tau_b):  # noqa: ANN001, ANN202
+    return np.sqrt(np.sum(_tool_force(packed, layout, tau_a - tau_b) ** 2))

@@ -111,15 +111,12 @@ class QpSolver:
         ranges far from their limits) never reach a solver. With every row slack, x₀ is returned with zero
         multipliers and no solver call (status "solved")."""
         start = time.perf_counter()
-        m = w.h.shape[0]
         if not w.finite:
             return self.solve_stacked(_IDENTITY[w.c.shape[0]], w.c, w.G, w.h, finite=False)._replace(started_at=start)
-        if not w.violated.any():
-            return QpSolution(w.x0, "solved", True, time.perf_counter() - start, np.zeros(m), start)
-        n = w.c.shape[0]
-        ok, y, duals = project(w.G, w.h, w.c, PROJECTION_TOL, n)
+        ok, x, duals = _projected(w.L, w.x0, w.violated, w.G, w.h, w.c, PROJECTION_TOL)
         if ok:
-            return QpSolution(unwhiten(w.L, y), "solved", True, time.perf_counter() - start, duals, start)
+            return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
+        n = w.c.shape[0]
         working = w.working
         while True:
             G, h = _rows(w.G, w.h, working)
@@ -269,6 +266,17 @@ def _finish(L, G, h, working, y, z):  # noqa: ANN001, ANN201
                 grown[j] = True
                 broken = True
     return unwhiten(L, y), duals, grown, broken
+
+
+@kernel
+def _projected(L, x0, violated, G, h, c, tol):  # noqa: ANN001, ANN201
+    """`solve_least_squares`' compiled part in one call: x₀ with zero multipliers when it violates no row, else
+    `project`'s answer unwhitened; ok False where `project` cannot certify it (then piqp)."""
+    m, n = G.shape
+    if not violated.any():
+        return True, x0, np.zeros(m)
+    ok, y, duals = project(G, h, c, tol, n)
+    return ok, unwhiten(L, y) if ok else y, duals
 
 
 @kernel

@@ -84,8 +84,14 @@ def nominal_input(ref: ReferenceState, goal: Goal, kp: float, kd: float) -> np.n
 
 def reference_input(ref: ReferenceState, goal: Goal, params: Params) -> np.ndarray:
     """The reference's nominal input as the loop uses it: the PD toward the goal within the speed limits."""
-    u = _nominal_input(ref.R, ref.p, ref.xi, goal.R, goal.p, params.kp_ref, params.kd_ref)
-    return _limited_input(ref.xi, u, params.ref_max_speed, params.ref_max_rate, params.ref_speed_gain)
+    return _reference_input(ref.R, ref.p, ref.xi, goal.R, goal.p, params.kp_ref, params.kd_ref, params.ref_max_speed,
+                            params.ref_max_rate, params.ref_speed_gain)  # fmt: skip
+
+
+@kernel
+def _reference_input(R, p, xi, goal_R, goal_p, kp, kd, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
+    """`reference_input` in one call (it runs every tick)."""
+    return _limited_input(xi, _nominal_input(R, p, xi, goal_R, goal_p, kp, kd), max_speed, max_rate, gain)
 
 
 @kernel

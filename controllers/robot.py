@@ -21,10 +21,10 @@ import numpy as np
 import pinocchio as pin
 
 from .jit import kernel
-from .linalg import a_bt, cho_solve, cholesky, spd_inverse, symmetric_from_upper
+from .linalg import a_bt, cho_solve, cholesky, mat_mat, mat_vec, spd_inverse, symmetric_from_upper
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
-_SCALARS = ("mu", "mu_dot", "Jdot_mu_v", "singular")
+_SCALARS = ("mu", "mu_dot", "Jdot_mu_v", "singular", "kinetic_energy", "max_speed")
 # J M⁻¹ Jᵀ counts as singular when its smallest pivot is at most this fraction of its largest diagonal entry.
 # Along the paper's trajectory under the barrier (μ ≥ 0.03) the ratio of its extreme eigenvalues stays above
 # ~1e-5; at q = 0 it is ~1e-16, where a plain Cholesky still succeeds and gives Λ ≈ 1e13 from round-off.
@@ -116,6 +116,8 @@ class Terms:
     Q = _Field()  # (6, nv) J M⁻¹ C − J̇
     singular = _Flag()  # J M⁻¹ Jᵀ is numerically singular (pivot ≤ SINGULAR_RCOND of its scale): Λ, J̄, Q from its
     # rank-aware pseudo-inverse
+    kinetic_energy = _Scalar()  # ½ vᵀ M v, J: all of the arm's motion, task and null space
+    max_speed = _Scalar()  # max_i |v_i|, rad/s
 
     def __init__(self, packed: np.ndarray, layout: TermsLayout) -> None:
         self.packed = packed
@@ -301,7 +303,7 @@ def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
         mu *= L[a, a]  # det(JJᵀ) = Π L_aa²
     W = cho_solve(L, J)
     JdotJT = a_bt(Jdot, J)
-    W_dot = cho_solve(L, Jdot - (JdotJT + JdotJT.T) @ W)
+    W_dot = cho_solve(L, Jdot - mat_mat(JdotJT + JdotJT.T, W))
     g, g_dot = np.zeros(n), np.zeros(n)
     for i in range(n):
         for k in range(n):
@@ -312,7 +314,7 @@ def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
             g[k] += s
             g_dot[k] += s_dot
     grad[:] = mu * g
-    mu_dot = grad @ v
+    mu_dot = np.dot(grad, v)
     grad_dot[:] = mu_dot * g + mu * g_dot
     return mu, grad, mu_dot, grad_dot
 
@@ -322,8 +324,8 @@ def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancesto
     """Fill the `Terms` buffer `out` (viewed as one record of the `layout` dtype) from q, v and pinocchio's
     M (upper triangle), C, g, the joints' world Jacobians S and their rate Ṡ, and the tool's R and p: the tool's
     J, J̇ (`_tool_derivatives`), nle = C v + g, M⁻¹ (Cholesky), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ,
-    Q = J M⁻¹ C − J̇, singular, ξ = J v, J̇ v, μ, ∂μ/∂q and its rate (`_manipulability`), μ̇ and J̇_μ v. False,
-    and nothing filled, if q or v is not finite."""
+    Q = J M⁻¹ C − J̇, singular, ξ = J v, J̇ v, μ, ∂μ/∂q and its rate (`_manipulability`), μ̇ and J̇_μ v, the
+    kinetic energy and the largest joint speed. False, and nothing filled, if q or v is not finite."""
     if not (np.isfinite(q).all() and np.isfinite(v).all()):
         return False
     t = out.view(layout)[0]
@@ -334,28 +336,30 @@ def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancesto
     t.M[:, :] = M
     t.C[:, :] = C  # a C-ordered copy of pinocchio's (column-major, reused) buffer
     t.g[:] = g
-    t.nle[:] = t.C @ v + g
+    t.nle[:] = mat_vec(t.C, v) + g
     t.J[:, :] = J
     t.Jdot[:, :] = Jdot
-    t.Jdot_v[:] = Jdot @ v
+    t.Jdot_v[:] = mat_vec(Jdot, v)
     t.R[:, :] = R
     t.p[:] = p
-    t.xi[:] = J @ v
+    t.xi[:] = mat_vec(J, v)
     Minv = spd_inverse(M)[0]
     t.Minv[:, :] = Minv
     Minv_JT = a_bt(Minv, J)
-    Lambda_inv = J @ Minv_JT
+    Lambda_inv = mat_mat(J, Minv_JT)
     Lambda_inv = 0.5 * (Lambda_inv + Lambda_inv.T)
     t.Lambda_inv[:, :] = Lambda_inv
     Lambda, singular = spd_inverse(Lambda_inv, SINGULAR_RCOND)
     t.singular = 1.0 if singular else 0.0
     t.Lambda[:, :] = Lambda
-    t.Jbar[:, :] = Minv_JT @ Lambda
-    t.Q[:, :] = J @ (Minv @ t.C) - Jdot
+    t.Jbar[:, :] = mat_mat(Minv_JT, Lambda)
+    t.Q[:, :] = mat_mat(J, mat_mat(Minv, t.C)) - Jdot
     mu, J_mu, mu_dot, Jdot_mu = _manipulability(J, Jdot, H, H_dot, v)
     t.mu = mu
     t.J_mu[:] = J_mu
     t.Jdot_mu[:] = Jdot_mu
     t.mu_dot = mu_dot
-    t.Jdot_mu_v = Jdot_mu @ v
+    t.Jdot_mu_v = np.dot(Jdot_mu, v)
+    t.kinetic_energy = 0.5 * np.dot(v, mat_vec(M, v))
+    t.max_speed = np.abs(v).max()
     return True

@@ -40,7 +40,45 @@ def _rates_matrix(packed, layout, kd_lin, kd_ang):  # noqa: ANN001, ANN201
 
 @kernel
 def _max_rate(packed, layout, kd_lin, kd_ang):  # noqa: ANN001, ANN201
-    return np.linalg.eigvalsh(_rates_matrix(packed, layout, kd_lin, kd_ang)[0])[-1]
+    return largest_eigenvalue(_rates_matrix(packed, layout, kd_lin, kd_ang)[0])
+
+
+@kernel
+def largest_eigenvalue(S):  # noqa: ANN001, ANN201
+    """λmax of a small symmetric matrix by cyclic Jacobi rotations, to round-off (a few sweeps at 6 × 6). Every
+    tick reports the sampling margin, and at this size LAPACK's call costs several times the arithmetic."""
+    A = S.copy()
+    n = A.shape[0]
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale += A[i, j] * A[i, j]
+    for _ in range(30):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += A[i, j] * A[i, j]
+        if not off > 1e-32 * scale:  # also stops on NaN
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):  # A ← A J, then A ← Jᵀ A, with J the rotation in the (p, q) plane
+                    akp, akq = A[k, p], A[k, q]
+                    A[k, p], A[k, q] = c * akp - s * akq, s * akp + c * akq
+                for k in range(n):
+                    apk, aqk = A[p, k], A[q, k]
+                    A[p, k], A[q, k] = c * apk - s * aqk, s * apk + c * aqk
+    largest = A[0, 0]
+    for i in range(1, n):
+        largest = max(largest, A[i, i])
+    return largest
 
 
 @kernel

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.linalg import a_bt, cho_solve, cholesky, spd_inverse
+from controllers.linalg import a_bt, cho_solve, cholesky, mat_mat, mat_vec, spd_inverse
+from controllers.sampling import largest_eigenvalue
 
 
 @pytest.mark.parametrize("n", [6, 7, 13])
@@ -23,6 +24,20 @@ def test_cholesky_solve_and_inverse_match_numpy(n: int) -> None:
         assert not singular and np.allclose(inv @ A, np.eye(n), atol=1e-9 * condition)
     C, D = rng.normal(size=(n, 5)), rng.normal(size=(4, 5))
     assert np.allclose(a_bt(C, D), C @ D.T, rtol=1e-13, atol=1e-13)
+    assert np.allclose(mat_mat(C, D.T), C @ D.T, rtol=1e-13, atol=1e-13)
+    assert np.allclose(mat_vec(C, D[0]), C @ D[0], rtol=1e-13, atol=1e-13)
+
+
+def test_largest_eigenvalue_matches_lapack() -> None:
+    """Jacobi's λmax against numpy's eigvalsh on symmetric 6 × 6 matrices whose scales span 4 decades each way, as
+    Λ⁻¹'s linear and angular blocks do (definite and indefinite), and on a diagonal one (no rotation at all)."""
+    rng = np.random.default_rng(6)
+    for k in range(300):
+        B = rng.normal(size=(6, 6)) * np.geomspace(1e-4, 1e4, 6)[rng.permutation(6)]
+        S = B @ B.T if k % 2 else B + B.T
+        eig = np.linalg.eigvalsh(S)
+        assert abs(largest_eigenvalue(S) - eig[-1]) <= 1e-13 * np.abs(eig).max()
+    assert largest_eigenvalue(np.diag([3.0, -1.0, 7.0, 0.5, 2.0, 6.9])) == 7.0
 
 
 def test_spd_inverse_flags_what_it_cannot_invert() -> None:

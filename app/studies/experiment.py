@@ -105,9 +105,9 @@ class RunStats:
             self.max_passivity_margin = tick.passivity_margin
         self.max_abs_supplied_energy = max(self.max_abs_supplied_energy, abs(tick.supplied_energy))
         self.supplied_energy_last = tick.supplied_energy
-        v = tick.v
-        self.max_joint_speed = max(self.max_joint_speed, float(np.abs(v).max()))
-        self.max_kinetic_energy = max(self.max_kinetic_energy, 0.5 * float(v @ (tick.terms.M @ v)))
+        terms = tick.terms
+        self.max_joint_speed = max(self.max_joint_speed, terms.max_speed)
+        self.max_kinetic_energy = max(self.max_kinetic_energy, terms.kinetic_energy)
         self.max_force_error = max(self.max_force_error, tick.external_force_estimate_error)
         self.step_times_s.append(tick.step_time_s)
         self.mus.append(c.mu)

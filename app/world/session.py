@@ -30,7 +30,7 @@ from controllers import (
     reference_input,
 )  # fmt: skip
 from controllers.base import Controller
-from controllers.observer import DisturbanceFilter, tool_force
+from controllers.observer import DisturbanceFilter, tool_force, tool_force_distance
 from controllers.sampling import sampling_margin
 
 from .drag import Spring
@@ -101,8 +101,7 @@ class Tick(NamedTuple):
         """‖J̄ᵀ(τ̂ − τ̄)‖ (linear part, N) with τ̄ = `tau_ext_ideal`: the estimate's error beyond its designed lag."""
         if self.tau_ext_estimate is None or self.tau_ext_ideal is None:
             return 0.0
-        error = tool_force(self.terms, self.tau_ext_estimate - self.tau_ext_ideal)
-        return math.sqrt(error.dot(error))
+        return tool_force_distance(self.terms, self.tau_ext_estimate, self.tau_ext_ideal)
 
     @property
     def q(self) -> np.ndarray:

@@ -6,7 +6,7 @@
   - Seven hinge joints about each body's local z; limited joints carry Kinova's ranges.
   - One torque motor per joint with gear 1 and no torque limit (the paper's Assumption 1). Each motor
     stores the Gen3 actuator's torque limit as its forcerange, NOT enforced (forcelimited="false"); the
-    plant option `--torque-limits gen3` (app/plant.py) switches the clamp on. See the actuator section.
+    plant option `--torque-limits gen3` (app/world/plant.py) switches the clamp on. See the actuator section.
   - Zero damping, armature and friction so that the plant equals the controller's model.
   - Arm geoms are Kinova's link meshes (meshes/, BSD-3-Clause, decimated by scripts/make_meshes.py), visual
     only: no collisions (contype/conaffinity 0), no mass (density 0; the inertials are explicit), group 2.
