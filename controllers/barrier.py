@@ -41,6 +41,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import kernel
+from .linalg import dot, mat_vec
 from .params import Params
 from .robot import Terms
 
@@ -71,12 +72,12 @@ def manipulability_row(terms: Terms, params: Params, tau_ext: np.ndarray | None 
 def reachable(Minv, a, bias, tau_max):  # noqa: ANN001, ANN201
     """The largest a·q̈ the plant reaches with |τ_i| ≤ τ_max,i, q̈ = M⁻¹ (τ − bias) (bias = C v + g − τ̂): inf
     without limits."""
-    w = Minv @ a
+    w = mat_vec(Minv, a)
     top = 0.0
     for i in range(w.shape[0]):
         if w[i] != 0.0:
             top += abs(w[i]) * tau_max[i]
-    return top - w @ bias
+    return top - dot(w, bias)
 
 
 @kernel
@@ -88,13 +89,13 @@ def plant_row(t, a, b, qdd_ext, bias, tau_max):  # noqa: ANN001, ANN201
     capped = b > top
     if capped:
         b = top
-    return -a, -(b - a @ qdd_ext), capped
+    return -a, -(b - dot(a, qdd_ext)), capped
 
 
 @kernel
 def external(t, tau_ext):  # noqa: ANN001, ANN201
     """M⁻¹τ̂ and C v + g − τ̂: what every plant row of a block needs of the estimated external torque."""
-    return t.Minv @ tau_ext, t.nle - tau_ext
+    return mat_vec(t.Minv, tau_ext), t.nle - tau_ext
 
 
 @kernel

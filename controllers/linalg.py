@@ -102,6 +102,15 @@ def mat_vec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def dot(x: np.ndarray, y: np.ndarray) -> float:
+    """x · y in a plain loop (see `mat_vec`)."""
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * y[i]
+    return s
+
+
+@kernel
 def mat_mat(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A B in a plain loop (see `mat_vec`)."""
     n, k = A.shape

@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import kernel
+from .linalg import mat_vec
 from .robot import Terms
 
 
@@ -101,8 +102,8 @@ def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN
     """One observer update in place: the residual e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1} filtered
     (skipped at the first update, which only records p and Cᵀ v − g); returns the new prediction."""
     t = packed.view(layout)[0]
-    p = t.M @ t.v
-    drift = t.C.T @ t.v - t.g
+    p = mat_vec(t.M, t.v)
+    drift = mat_vec(t.C.T, t.v) - t.g
     if started:
         prediction = _filter_step(state, (p - previous[0]) / dt - (tau + previous[1]), dt, k)
     else:
@@ -116,7 +117,7 @@ def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN
 def _unmodelled_step(packed, layout, v_next, tau, state, dt, k):  # noqa: ANN001, ANN202
     """`_filter_step` of M (v_next − v)/dt + C v + g − τ at the terms' state."""
     t = packed.view(layout)[0]
-    return _filter_step(state, t.M @ ((v_next - t.v) / dt) + t.nle - tau, dt, k)
+    return _filter_step(state, mat_vec(t.M, (v_next - t.v) / dt) + t.nle - tau, dt, k)
 
 
 @kernel

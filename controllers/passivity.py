@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import kernel
-from .linalg import a_bt
+from .linalg import a_bt, dot, mat_mat, mat_vec
 from .params import Params
 from .reference import ReferenceState
 from .robot import Terms
@@ -80,13 +80,13 @@ def task_error_kernel(packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_
     e[3] = k_R * (R_err[2, 1] - R_err[1, 2])  # k_R vee(R̃ − R̃ᵀ)
     e[4] = k_R * (R_err[0, 2] - R_err[2, 0])
     e[5] = k_R * (R_err[1, 0] - R_err[0, 1])
-    Lambda_xdot = Lambda @ xdot
-    V = 0.5 * (xdot @ Lambda_xdot) + 0.5 * kp * (p_err @ p_err) + k_R * (3.0 - np.trace(R_err))
-    drift = Lambda @ (t.Jdot_v + t.Q @ (t.Jbar @ xdot))  # Λ (J̇ v + Q J̄ x̃̇)
+    Lambda_xdot = mat_vec(Lambda, xdot)
+    V = 0.5 * dot(xdot, Lambda_xdot) + 0.5 * kp * dot(p_err, p_err) + k_R * (3.0 - np.trace(R_err))
+    drift = mat_vec(Lambda, t.Jdot_v + mat_vec(t.Q, mat_vec(t.Jbar, xdot)))  # Λ (J̇ v + Q J̄ x̃̇)
     kd_xdot = xdot.copy()
     kd_xdot[:3] *= kd_lin
     kd_xdot[3:] *= kd_ang
-    return (xdot, e, V, Lambda_xdot @ t.J, -Lambda_xdot, xdot @ (drift + e), Lambda @ t.J,
+    return (xdot, e, V, mat_vec(t.J.T, Lambda_xdot), -Lambda_xdot, dot(xdot, drift + e), mat_mat(Lambda, t.J),
             drift + e + kd_xdot)  # fmt: skip
 
 
@@ -95,7 +95,7 @@ def passivity_row(xdot, a_qdd, a_ur, b_vdot, min_speed):  # noqa: ANN001, ANN201
     """V̇ ≤ 0 as a row G x ≤ h over x = (q̈, u_r), divided by ‖x̃̇‖ (V̇ ≤ 0 is invariant to positive scaling, and
     its coefficients are proportional to x̃̇); no row below `min_speed`, where it reads 0 ≤ 0 up to round-off."""
     nv = a_qdd.shape[0]
-    speed = np.sqrt(xdot @ xdot)
+    speed = np.sqrt(dot(xdot, xdot))
     if not speed > min_speed:
         return np.zeros((0, nv + 6)), np.zeros(0)
     G = np.empty((1, nv + 6))

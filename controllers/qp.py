@@ -27,7 +27,7 @@ import numpy as np
 import piqp
 
 from .jit import kernel
-from .linalg import a_bt, back_solve, cholesky, forward_solve
+from .linalg import a_bt, back_solve, cholesky, forward_solve, mat_vec
 
 
 class Objective(NamedTuple):
@@ -190,7 +190,7 @@ def whiten(A, b, G, h, always):  # noqa: ANN001, ANN201
     At = np.ascontiguousarray(A.T)
     L, ok = cholesky(a_bt(At, At))
     Atb = np.empty((n, 1))
-    Atb[:, 0] = At @ b
+    Atb[:, 0] = mat_vec(At, b)
     c = forward_solve(L, Atb)
     x0 = -back_solve(L, c)[:, 0]
     Gt = forward_solve(L, np.ascontiguousarray(G.T))  # (G L⁻ᵀ)ᵀ = L⁻¹ Gᵀ

@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .jit import kernel
+from .linalg import a_bt, dot, mat_mat
 from .params import Params
 from .so3 import exp3, log3
 
@@ -99,8 +100,8 @@ def _limited_input(xi, u, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
     out = u.copy()
     for start, limit in ((0, max_speed), (3, max_rate)):
         w = xi[start : start + 3]
-        excess = w @ u[start : start + 3] - 0.5 * gain * (limit * limit - w @ w)
-        norm2 = w @ w
+        excess = dot(w, u[start : start + 3]) - 0.5 * gain * (limit * limit - dot(w, w))
+        norm2 = dot(w, w)
         if excess > 0.0 and norm2 > 0.0:
             out[start : start + 3] -= (excess / norm2) * w
     return out
@@ -109,14 +110,14 @@ def _limited_input(xi, u, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
 @kernel
 def _integrate(R, p, xi, u_r, dt):  # noqa: ANN001, ANN202
     xi_next = xi + u_r * dt
-    return exp3(xi_next[3:] * dt) @ R, p + xi_next[:3] * dt, xi_next
+    return mat_mat(exp3(xi_next[3:] * dt), R), p + xi_next[:3] * dt, xi_next
 
 
 @kernel
 def _pose_error(R, p, goal_R, goal_p):  # noqa: ANN001, ANN202
     err = np.empty(6)
     err[:3] = p - goal_p
-    err[3:] = log3(R @ goal_R.T)
+    err[3:] = log3(a_bt(R, goal_R))
     return err
 
 

@@ -85,7 +85,7 @@ from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
 from .base import Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
 from .jit import kernel
-from .linalg import a_bt, cholesky
+from .linalg import a_bt, cholesky, dot, mat_mat, mat_vec
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
 from .qp import QpSolver, whiten
@@ -204,13 +204,13 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     n = nv + 6 if reference_input else nv
     K_D, _ = sampled_damping(packed, layout, kd_lin, kd_ang, dt)
     for i in range(6):  # r0 with K_D' x̃̇ in place of K_D x̃̇ (equal unless the rate is too low for K_D)
-        r0[i] += K_D[i] @ xdot - (kd_lin if i < 3 else kd_ang) * xdot[i]
+        r0[i] += dot(K_D[i], xdot) - (kd_lin if i < 3 else kd_ang) * xdot[i]
     # Objective rows: √w₂ Lᵀ (q̈ − J̄ u_r + c) (nv) with L Lᵀ = M + I_a, and √w₁ (u_r − u_nom) (6, proposed), where
     # q̈₉(u_r) = J̄ u_r − c is eq. 9's acceleration: c = M⁻¹ Jᵀ r0 + N_a M⁻¹ (C + D_null) v.
-    N_a = -t.Jbar @ t.J
+    N_a = -mat_mat(t.Jbar, t.J)
     for i in range(nv):
         N_a[i, i] += 1.0
-    c = a_bt(t.Minv, t.J) @ r0 + N_a @ (t.Minv @ (t.C @ t.v + d_null * t.v))
+    c = mat_vec(a_bt(t.Minv, t.J), r0) + mat_vec(N_a, mat_vec(t.Minv, mat_vec(t.C, t.v) + d_null * t.v))
     H = t.M.copy()
     for i in range(nv):
         H[i, i] += armature
@@ -221,14 +221,14 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     b = np.empty(k)
     A[:nv, :nv] = W
     if reference_input:
-        A[:nv, nv:] = -(W @ t.Jbar)
-        b[:nv] = W @ c
+        A[:nv, nv:] = -mat_mat(W, t.Jbar)
+        b[:nv] = mat_vec(W, c)
         s1 = np.sqrt(w1)
         for i in range(6):
             A[nv + i, nv + i] = s1
             b[nv + i] = -s1 * u_nom[i]
     else:
-        b[:nv] = W @ (c - t.Jbar @ u_nom)
+        b[:nv] = mat_vec(W, c - mat_vec(t.Jbar, u_nom))
     # Rows, in this order: the manipulability ECBF, the joint-range ECBFs, the joint-speed CBFs, the torque box and
     # the scaled V̇ ≤ 0; each block a (G, h) term.
     G_mu, h_mu, capped, _ = manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, tau_ext, tau_cap)
@@ -285,7 +285,7 @@ def reference_speed_rows(xi, max_speed, max_rate, gain, nv):  # noqa: ANN001, AN
     for k, (start, limit) in enumerate(((0, max_speed), (3, max_rate))):
         w = xi[start : start + 3]
         G[k, nv + start : nv + start + 3] = w
-        h[k] = 0.5 * gain * (limit * limit - w @ w)
+        h[k] = 0.5 * gain * (limit * limit - dot(w, w))
     return G, h
 
 
@@ -298,8 +298,8 @@ def _unpack(x, duals, packed, layout, u_nom, vdot, rows, active):  # noqa: ANN00
     nv = t.v.shape[0]
     qdd = x[:nv].copy()
     u_r = x[nv:].copy() if x.shape[0] > nv else u_nom.copy()
-    tau = t.M @ qdd + t.nle
-    Vdot = vdot[:nv] @ qdd + vdot[nv : nv + 6] @ u_r + vdot[nv + 6]
+    tau = mat_vec(t.M, qdd) + t.nle
+    Vdot = dot(vdot[:nv], qdd) + dot(vdot[nv : nv + 6], u_r) + vdot[nv + 6]
     vdot_row, joints_end, speed_end = rows
     joints = speeds = False
     for j in range(1, joints_end):
