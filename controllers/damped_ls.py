@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Controller, Decision, decided, forward_dynamics
+from .base import Controller, Decision
+from .jit import kernel
+from .linalg import a_bt, dot, mat_vec, spd_inverse
 from .params import Params
-from .passivity import kd_vector, task_error
+from .passivity import task_error_kernel
 from .reference import ReferenceState
 from .robot import Terms
 
@@ -31,11 +33,25 @@ class DampedLeastSquares(Controller):
     def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                  tau_ext: np.ndarray) -> Decision:  # fmt: skip
         """Closed form: the external-torque estimate is not used."""
-        err = task_error(terms, reference, params)
-        J, L = terms.J, terms.Lambda
-        J_pinv = J.T @ np.linalg.inv(J @ J.T + params.delta * np.eye(6))
-        f_des = (L @ u_nom + L @ (terms.Q @ (terms.v - J_pinv @ err.xdot)) + J_pinv.T @ terms.g - err.e
-                 - kd_vector(params) * err.xdot)  # fmt: skip
-        tau0 = -params.d_null * terms.v - params.k_posture * (terms.q - self.posture)
-        tau = J.T @ f_des + tau0 - J.T @ (J_pinv.T @ tau0)
-        return decided(err, tau, forward_dynamics(terms, tau), u_nom)
+        tau, qdd, V, Vdot, finite = _law(terms.packed, terms.layout.dtype, reference.R, reference.p, reference.xi, u_nom,
+                                         params.kp_lin, params.k_R, params.kd_lin, params.kd_ang, params.d_null,
+                                         params.delta, params.k_posture, self.posture)  # fmt: skip
+        return Decision(tau, qdd, u_nom, None, V, Vdot, finite)
+
+
+@kernel
+def _law(packed, layout, ref_R, ref_p, ref_xi, u_r, kp, k_R, kd_lin, kd_ang, d_null, delta, k_posture, posture):  # noqa: ANN001, ANN202
+    """τ of eq. 12 (the module docstring), the q̈ it gives under the model, V, V̇ and whether τ is finite."""
+    t = packed.view(layout)[0]
+    xdot, e, V, a_qdd, a_ur, b, _, _ = task_error_kernel(packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang)
+    JJt = a_bt(t.J, t.J)
+    for i in range(6):
+        JJt[i, i] += delta
+    J_pinv = a_bt(t.J.T.copy(), spd_inverse(JJt)[0])  # Jᵀ (J Jᵀ + δI)⁻¹, (nv, 6)
+    f = mat_vec(t.Lambda, u_r + mat_vec(t.Q, t.v - mat_vec(J_pinv, xdot))) + mat_vec(J_pinv.T, t.g) - e
+    f[:3] -= kd_lin * xdot[:3]
+    f[3:] -= kd_ang * xdot[3:]
+    tau0 = -d_null * t.v - k_posture * (t.q - posture)
+    tau = mat_vec(t.J.T, f - mat_vec(J_pinv.T, tau0)) + tau0
+    qdd = mat_vec(t.Minv, tau - t.nle)
+    return tau, qdd, V, dot(a_qdd, qdd) + dot(a_ur, u_r) + b, np.isfinite(dot(tau, tau))

@@ -53,11 +53,6 @@ class TaskError(NamedTuple):
     residual: Residual
 
 
-def kd_vector(params: Params) -> np.ndarray:
-    """Diagonal of K_D, (6,)."""
-    return np.array([params.kd_lin] * 3 + [params.kd_ang] * 3)
-
-
 def task_error(terms: Terms, ref: ReferenceState, params: Params) -> TaskError:
     """x̃̇, e, V and the affine V̇ and r at this tick."""
     xdot, e, V, a_qdd, a_ur, b, A_qdd, r0 = task_error_kernel(

@@ -20,7 +20,7 @@ from controllers import (
     nominal_input,
 )
 from controllers.barrier import manipulability_row
-from controllers.passivity import kd_vector, task_error
+from controllers.passivity import task_error
 from controllers.qp import Constraint, Objective, QpSolver
 
 from .conftest import random_states
@@ -170,7 +170,8 @@ def test_unconstrained_vdot_is_minus_damping(robot: RobotModel, q: np.ndarray, v
     t, ref, u_nom = scenario_state(robot, q, v, rng)
     cmd = make_controller("unconstrained", Q0_PAPER).step(t, ref, u_nom, PARAMS)
     xdot = task_error(t, ref, PARAMS).xdot
-    assert cmd.Vdot == pytest.approx(-xdot @ (kd_vector(PARAMS) * xdot), rel=1e-7, abs=1e-9)
+    K_D = np.repeat([PARAMS.kd_lin, PARAMS.kd_ang], 3)
+    assert cmd.Vdot == pytest.approx(-xdot @ (K_D * xdot), rel=1e-7, abs=1e-9)
     assert np.allclose(cmd.u_r, u_nom)
 
 
@@ -184,6 +185,29 @@ def test_standard_qp_keeps_the_barrier_row(robot: RobotModel, q: np.ndarray, v: 
     row = manipulability_row(t, params)
     assert row.a @ cmd.qdd - row.b >= -TOL
     assert np.allclose(cmd.u_r, u_nom)
+
+
+@pytest.mark.parametrize("q, v", NONSINGULAR[:6])
+def test_closed_form_laws_match_the_papers_equations(robot: RobotModel, q: np.ndarray, v: np.ndarray) -> None:
+    """τ of eq. 9 and eq. 12 (compiled) against the equations written out in numpy from the Terms' fields, and
+    the q̈ each reports against M⁻¹(τ − C v − g)."""
+    rng = np.random.default_rng(13)
+    t, ref, u_nom = scenario_state(robot, q, v, rng)
+    err = task_error(t, ref, PARAMS)
+    K_D = np.repeat([PARAMS.kd_lin, PARAMS.kd_ang], 3)
+    J, L, Jbar = t.J, t.Lambda, t.Jbar
+    f = L @ u_nom + L @ (t.Q @ (t.v - Jbar @ err.xdot)) - err.e - K_D * err.xdot
+    tau0 = -PARAMS.d_null * t.v
+    eq9 = J.T @ f + t.g + tau0 - J.T @ (Jbar.T @ tau0)
+    J_pinv = J.T @ np.linalg.inv(J @ J.T + PARAMS.delta * np.eye(6))
+    f = L @ u_nom + L @ (t.Q @ (t.v - J_pinv @ err.xdot)) + J_pinv.T @ t.g - err.e - K_D * err.xdot
+    tau0 = -PARAMS.d_null * t.v - PARAMS.k_posture * (t.q - Q0_PAPER)
+    eq12 = J.T @ f + tau0 - J.T @ (J_pinv.T @ tau0)
+    for name, expected in (("unconstrained", eq9), ("damped_ls", eq12)):
+        cmd = make_controller(name, Q0_PAPER).step(t, ref, u_nom, PARAMS)
+        assert np.allclose(cmd.tau, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max()), name
+        assert np.allclose(cmd.qdd, np.linalg.solve(t.M, cmd.tau - t.nle), rtol=1e-8, atol=1e-8), name
+        assert cmd.V == pytest.approx(err.V) and cmd.Vdot == pytest.approx(err.vdot(cmd.qdd, u_nom), abs=1e-9)
 
 
 def test_damped_ls_posture_acts_in_the_null_space(robot: RobotModel) -> None:
