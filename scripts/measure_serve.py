@@ -106,13 +106,15 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="length of the recording, s")
     parser.add_argument("--controller", default="proposed")
     parser.add_argument("--compare", action="store_true", help="serve in compare mode (the four controllers)")
+    parser.add_argument("--control-rate", type=float, default=1000.0, help="the served control rate, Hz")
     parser.add_argument("--viewer", action="store_true", help="also open the Rerun web viewer in a tab")
     parser.add_argument("--no-browser", action="store_true", help="no browser at all")
     parser.add_argument("--rss-every", type=float, default=5.0, help="RSS sample period, s")
     parser.add_argument("--warm-up", type=float, default=10.0, help="s into the recording before RSS growth counts")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        app = start_app(Path(tmp) / "recordings", rerun=True, controller=args.controller, compare=args.compare)
+        app = start_app(Path(tmp) / "recordings", rerun=True, controller=args.controller, compare=args.compare,
+                        control_rate=args.control_rate)  # fmt: skip
         try:
             if args.no_browser:
                 result = measure(app, args.seconds, args.rss_every, args.warm_up)
@@ -130,7 +132,7 @@ def main() -> int:
                     context.close()
         finally:
             app.stop()
-    result.update(browser=not args.no_browser, rerun_viewer_tab=args.viewer)
+    result.update(control_rate_hz=args.control_rate, browser=not args.no_browser, rerun_viewer_tab=args.viewer)
     print(json.dumps(result, indent=2))
     return 0
 
