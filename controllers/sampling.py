@@ -7,6 +7,15 @@ below ~400 Hz. `sampling_margin` reports 2 / (dt s_max) (< 1: the closed-form la
 `sampled_damping` is the damping the QP controllers use: K_D with every modal rate above 1/dt lowered to
 1/dt (dead-beat under the hold), K_D' = K_D^{1/2} U min(S, 1/dt) Uᵀ K_D^{1/2} ⪯ K_D. Where no rate exceeds
 1/dt (at 1 kHz on the paper trajectory) K_D' = K_D exactly, so r = 0 still means eq. 9 and V̇ = −x̃̇ᵀ K_D' x̃̇ ≤ 0.
+
+The null-space damping has the same limit. Eq. 9's joint damping −D_null v acts on the self-motion as the
+acceleration −P D_null v with P = N_a M⁻¹ = M⁻¹ − J̄ Λ J̄ᵀ (symmetric, positive semi-definite, rank n − 6 away
+from singularities), so its modes have the rates of d P (1/s). They are large where the self-motion is a light
+joint's: with the Gen3's wrist straight (q₆ ≈ 0, joints 5 and 7 coaxial) the counter-rotation of joints 5 and 7
+is self-motion of ~5e-4 kg·m², and d = 1 N·m·s/rad gives it a rate of ~2000 1/s. At 500 Hz that mode grew ×3.3
+a tick, alternating in sign (found as a divergence under a drag that held the wrist straight).
+`sampled_null_damping` lowers every such rate to 1/dt as above: D' = U min(d w, 1/dt) Uᵀ with P = U w Uᵀ, equal
+to d P wherever d λmax(P) dt ≤ 1.
 """
 
 from __future__ import annotations
@@ -14,14 +23,15 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import kernel
-from .linalg import cholesky
+from .linalg import cholesky, mat_mat
 from .params import Params
 from .robot import Terms
 
 
 def sampling_margin(terms: Terms, params: Params, dt: float) -> float:
-    """2 / (dt λmax(Λ⁻¹ K_D)) at this state; below 1 the closed-form laws are unstable at this rate."""
-    return 2.0 / (dt * _max_rate(terms.packed, terms.layout.dtype, params.kd_lin, params.kd_ang))
+    """2 / (dt s_max) at this state, s_max the fastest rate of the task damping (λmax(Λ⁻¹ K_D)) and of the
+    null-space damping (d λmax(P)); below 1 the closed-form laws are unstable at this rate."""
+    return 2.0 / (dt * _max_rate(terms.packed, terms.layout.dtype, params.kd_lin, params.kd_ang, params.d_null))
 
 
 @kernel
@@ -39,8 +49,17 @@ def _rates_matrix(packed, layout, kd_lin, kd_ang):  # noqa: ANN001, ANN201
 
 
 @kernel
-def _max_rate(packed, layout, kd_lin, kd_ang):  # noqa: ANN001, ANN201
-    return largest_eigenvalue(_rates_matrix(packed, layout, kd_lin, kd_ang)[0])
+def null_projected_inverse(packed, layout):  # noqa: ANN001, ANN201
+    """P = N_a M⁻¹ = M⁻¹ − J̄ J M⁻¹, symmetrised: the self-motion's acceleration per unit joint torque."""
+    t = packed.view(layout)[0]
+    P = t.Minv - mat_mat(t.Jbar, mat_mat(t.J, t.Minv))
+    return 0.5 * (P + P.T)
+
+
+@kernel
+def _max_rate(packed, layout, kd_lin, kd_ang, d_null):  # noqa: ANN001, ANN201
+    task = largest_eigenvalue(_rates_matrix(packed, layout, kd_lin, kd_ang)[0])
+    return max(task, d_null * largest_eigenvalue(null_projected_inverse(packed, layout)))
 
 
 @kernel
@@ -103,3 +122,23 @@ def sampled_damping(packed, layout, kd_lin, kd_ang, dt):  # noqa: ANN001, ANN201
             for j in range(6):
                 K[i, j] += g * U[i, k] * U[j, k] * root[i] * root[j]
     return K, lowered
+
+
+@kernel
+def sampled_null_damping(P, d_null, dt):  # noqa: ANN001, ANN201
+    """D' (n, n) with the self-motion's damping acceleration −D' v (see the module docstring), from P = N_a M⁻¹;
+    d P exactly when every rate is below 1/dt (checked first on the trace, which bounds λmax of P ⪰ 0)."""
+    n = P.shape[0]
+    trace = 0.0
+    for i in range(n):
+        trace += P[i, i]
+    if d_null * trace * dt <= 1.0:
+        return d_null * P
+    w, U = np.linalg.eigh(P)
+    D = np.zeros((n, n))
+    for k in range(n):
+        rate = min(d_null * max(w[k], 0.0), 1.0 / dt)
+        for i in range(n):
+            for j in range(n):
+                D[i, j] += rate * U[i, k] * U[j, k]
+    return D

@@ -71,8 +71,9 @@ vanishes at q = 0) — no barrier-based law can leave; the steps then follow a j
 a well-conditioned posture (`recovery_step`), relaxed, until μ ≥ ε, where the barrier takes over.
 
 Sampling. The residual uses the sampled damping K_D' of `sampling.py` (equal to K_D unless the control rate is
-too low for K_D at this state), so that the QP controllers stay stable at rates where eq. 9 diverges (the
-paper ran at ~300 Hz; eq. 9 needs ≳ 400 Hz at q₀).
+too low for K_D at this state), and c the sampled null-space damping D' (equal to N_a M⁻¹ D_null unless a
+self-motion mode is too light for the rate: the wrist held straight), so that the QP controllers stay stable at
+rates where eq. 9 diverges (the paper ran at ~300 Hz; eq. 9 needs ≳ 400 Hz at q₀).
 """
 
 from __future__ import annotations
@@ -91,7 +92,7 @@ from .passivity import passivity_row, task_error, task_error_kernel
 from .qp import QpSolver, whiten
 from .reference import Goal, ReferenceState, nominal_input
 from .robot import Terms
-from .sampling import sampled_damping
+from .sampling import null_projected_inverse, sampled_damping, sampled_null_damping
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
 _GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
@@ -206,11 +207,10 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     for i in range(6):  # r0 with K_D' x̃̇ in place of K_D x̃̇ (equal unless the rate is too low for K_D)
         r0[i] += dot(K_D[i], xdot) - (kd_lin if i < 3 else kd_ang) * xdot[i]
     # Objective rows: √w₂ Lᵀ (q̈ − J̄ u_r + c) (nv) with L Lᵀ = M + I_a, and √w₁ (u_r − u_nom) (6, proposed), where
-    # q̈₉(u_r) = J̄ u_r − c is eq. 9's acceleration: c = M⁻¹ Jᵀ r0 + N_a M⁻¹ (C + D_null) v.
-    N_a = -mat_mat(t.Jbar, t.J)
-    for i in range(nv):
-        N_a[i, i] += 1.0
-    c = mat_vec(a_bt(t.Minv, t.J), r0) + mat_vec(N_a, mat_vec(t.Minv, mat_vec(t.C, t.v) + d_null * t.v))
+    # q̈₉(u_r) = J̄ u_r − c is eq. 9's acceleration: c = M⁻¹ Jᵀ r0 + N_a M⁻¹ C v + D' v, D' = N_a M⁻¹ D_null
+    # unless a self-motion mode is too fast for the rate (sampling.py).
+    P = null_projected_inverse(packed, layout)
+    c = mat_vec(a_bt(t.Minv, t.J), r0) + mat_vec(P, mat_vec(t.C, t.v)) + mat_vec(sampled_null_damping(P, d_null, dt), t.v)
     H = t.M.copy()
     for i in range(nv):
         H[i, i] += armature

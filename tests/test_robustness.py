@@ -53,6 +53,19 @@ def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
 
 
+def test_a_straight_wrist_at_500_hz_stays_bounded() -> None:
+    """Root cause: the null-space damping's rate d λmax(N_a M⁻¹) is ~2000 1/s with the wrist straight (q₆ ≈ 0,
+    joints 5 and 7 coaxial, their counter-rotation a self-motion of ~5e-4 kg·m²), past 2/dt at 500 Hz, so
+    that mode grew ×3.3 a tick, alternating. A 150 N drag on an arm carrying 2 kg held the wrist there (seed
+    9494): 646 rad/s at 1.95 s. The QP lowers such rates to 1/dt (sampling.sampled_null_damping)."""
+    drag = Drag(1.25, (0.2008495838614315, 0.21609916421491307, -0.05441135808179959), 150.0, 0.3, 1.0)
+    s = execute(RunSpec(scenario="reachable", duration=2.6, payload_kg=2.0, drags=(drag,), control_rate=500.0,
+                        goal_position=(0.6808798865399215, -1.1133535663154381, 0.12287086564062338),
+                        goal_rpy=(np.pi, 0.0, 0.8517067190851826)))  # fmt: skip
+    assert_robust(s, passive=False)
+    assert s["min_sampling_margin"] < 1.0  # eq. 9 itself is unstable on this run: the QP's lowering is what holds
+
+
 def test_a_push_on_a_loaded_arm_cannot_run_the_reference_away() -> None:
     """Root cause: the proposed QP's u_r, free of the reference's speed limits, followed the arm while its rows
     bound; a 60 N push on an arm carrying 4 kg (sweep seed 4242) drove the reference to 19 m/s and 1.3 m from
