@@ -59,7 +59,13 @@ def null_projected_inverse(packed, layout):  # noqa: ANN001, ANN201
 @kernel
 def _max_rate(packed, layout, kd_lin, kd_ang, d_null):  # noqa: ANN001, ANN201
     task = largest_eigenvalue(_rates_matrix(packed, layout, kd_lin, kd_ang)[0])
-    return max(task, d_null * largest_eigenvalue(null_projected_inverse(packed, layout)))
+    P = null_projected_inverse(packed, layout)
+    trace = 0.0
+    for i in range(P.shape[0]):
+        trace += P[i, i]
+    if d_null * trace <= task:  # the trace bounds λmax of P ⪰ 0: the self-motion is not the fastest mode
+        return task
+    return max(task, d_null * largest_eigenvalue(P))
 
 
 @kernel

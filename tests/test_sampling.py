@@ -42,10 +42,11 @@ def test_a_self_motion_too_fast_for_the_rate_is_lowered_to_dead_beat(robot: Robo
     assert np.allclose(sampled_null_damping(P, d, slow), d * P, rtol=0, atol=1e-12 * d * np.abs(P).max())
 
 
-def test_the_sampling_margin_sees_the_self_motion(robot: RobotModel) -> None:
+def test_the_sampling_margin_is_set_by_the_fastest_mode_task_or_self_motion(robot: RobotModel) -> None:
     params, dt = Params(), 1.0 / 500.0
-    t = robot.terms(STRAIGHT, np.zeros(7))
-    task = np.linalg.eigvals(t.Lambda_inv @ np.diag([params.kd_lin] * 3 + [params.kd_ang] * 3)).real.max()
-    null = params.d_null * np.linalg.eigvalsh(null_space_inverse(robot, STRAIGHT))[-1]
-    assert null > task
-    assert np.isclose(sampling_margin(t, params, dt), 2.0 / (dt * null), rtol=1e-8)
+    for q, self_motion_fastest in ((STRAIGHT, True), (BENT, False)):
+        t = robot.terms(q, np.zeros(7))
+        task = np.linalg.eigvals(t.Lambda_inv @ np.diag([params.kd_lin] * 3 + [params.kd_ang] * 3)).real.max()
+        null = params.d_null * np.linalg.eigvalsh(null_space_inverse(robot, q))[-1]
+        assert (null > task) == self_motion_fastest
+        assert np.isclose(sampling_margin(t, params, dt), 2.0 / (dt * max(task, null)), rtol=1e-8)
