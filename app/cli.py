@@ -18,7 +18,7 @@ from controllers import CONTROLLER_NAMES, Params
 from .usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_writable, fail
 from .warmup import ensure_compiled
 from .world.plant import TORQUE_LIMIT_SETS, PlantOptions
-from .world.scenarios import SCENARIOS
+from .world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, robot_names
 
 if TYPE_CHECKING:
     from .studies.experiment import Push
@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="simulate one controller headless and summarise the run")
     run.add_argument("--controller", choices=CONTROLLER_NAMES, help="default proposed")
-    run.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    run.add_argument("--scenario", choices=SCENARIO_NAMES, default="paper")
+    _add_robot_option(run)
     run.add_argument("--goal", nargs=3, type=_finite, metavar=("X", "Y", "Z"), help="goal position, m (base frame)")
     run.add_argument("--goal-rpy", nargs=3, type=_finite, metavar=("R", "P", "Y"), help="goal roll-pitch-yaw, rad")
     _add_param_options(run)
@@ -73,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="writes DIR/paper.png, paper.svg, table.md, summary.json and paper.rrd")  # fmt: skip
     paper.add_argument("--duration", type=_finite, default=10.0, help="simulated time, s (default 10, the paper's)")
     paper.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _add_robot_option(paper)
 
     serve = sub.add_parser("serve", help="the web app: live simulation, viser UI, Rerun plots")
     serve.add_argument("--host", default="127.0.0.1", help="address every server binds (default 127.0.0.1)")
@@ -83,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--rerun-memory", default=DEFAULT_RERUN_MEMORY, metavar="SIZE",
                        help="history the Rerun proxy keeps for late viewers, e.g. 100MB, 1GiB, 5%% of RAM "
                             "(default %(default)s, minutes of the stream; newest data is sent first)")
-    serve.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    serve.add_argument("--scenario", choices=SCENARIO_NAMES, default="paper")
+    _add_robot_option(serve)
     serve.add_argument("--controller", choices=CONTROLLER_NAMES, default="proposed")
     serve.add_argument("--compare", action="store_true",
                        help="start in compare mode: the four controllers side by side on one goal (the page's "
@@ -104,7 +107,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--sweep-runs", type=int, default=16, help="runs in the sweep-throughput measurement")
     bench.add_argument("--sweep-run-s", type=_finite, default=2.0, help="simulated s per sweep-throughput run")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write all results as JSON")
+    _add_robot_option(bench)
     return parser
+
+
+def _add_robot_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", default=DEFAULT_ROBOT, metavar="NAME|PATH",
+                        help=f"the arm: {', '.join(robot_names())} (assets/), or a folder (or MJCF file) with a "
+                             f"robot.toml beside it (default {DEFAULT_ROBOT})")  # fmt: skip
 
 
 def _add_param_options(parser: argparse.ArgumentParser) -> None:
@@ -126,7 +136,7 @@ def _add_plant_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--torque-limits", choices=TORQUE_LIMIT_SETS, default=None,
                         help="clamp the plant's motors at these actuators' torque limits")  # fmt: skip
     parser.add_argument("--qp-torque-limits", action="store_true",
-                        help="the QP controllers keep |τ| within the Gen3's motor limits (QP rows; relaxed when infeasible)")  # fmt: skip
+                        help="the QP controllers keep |τ| within the MJCF's motor limits (QP rows; relaxed when infeasible)")  # fmt: skip
 
 
 def _pushes(args: argparse.Namespace) -> tuple[Push, ...]:
@@ -158,7 +168,8 @@ def run_spec(args: argparse.Namespace) -> RunSpec:
     if getattr(args, "compare", False) and args.controller is not None:
         raise fail("--compare", "runs all four controllers: drop --controller")
     try:
-        return RunSpec(controller=args.controller or "proposed", scenario=args.scenario, goal_position=args.goal,
+        return RunSpec(controller=args.controller or "proposed", scenario=args.scenario, robot=args.robot,
+                       goal_position=args.goal,
                        goal_rpy=args.goal_rpy, epsilon=args.epsilon, w1=args.w1, w2=args.w2, kp_ref=args.kp_ref,
                        kd_ref=args.kd_ref, duration=args.duration, control_rate=args.control_rate,
                        sim_dt=args.sim_dt, pushes=_pushes(args), drags=_drags(args), payload_kg=args.payload,
@@ -240,7 +251,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from .studies.runspec import RunSpec, SpecError
 
     try:
-        spec = RunSpec(scenario="paper", duration=args.duration)
+        spec = RunSpec(scenario="paper", robot=args.robot, duration=args.duration)
     except SpecError as err:
         raise fail(err.option, str(err)) from None
     out: Path = args.out

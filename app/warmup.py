@@ -20,7 +20,7 @@ MESSAGE = "compiling controller kernels (first start only, ~30 s)…"
 def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None) -> None:
     """Run one discarded step of each controller, which compiles every kernel (or loads it from numba's
     cache); `progress(i, n, name)` is called before each of the n controllers."""
-    from .world.scenarios import get_scenario
+    from .world.robots import get_scenario
     from .world.session import Session
 
     session = None

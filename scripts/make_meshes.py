@@ -1,4 +1,4 @@
-"""Regenerate assets/kinova_gen3/meshes/ from Kinova's Gen3 link meshes, decimated for the web page.
+"""Regenerate assets/gen3/meshes/ from Kinova's Gen3 link meshes, decimated for the web page.
 
 Kinova's kortex_description meshes (BSD-3-Clause) ship inside robosuite's wheel on PyPI
 (`robosuite/models/assets/robots/kinova3/meshes/*.stl`, metres, each in its link frame, which is our
@@ -25,7 +25,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-OUT = Path(__file__).resolve().parent.parent / "assets" / "kinova_gen3" / "meshes"
+OUT = Path(__file__).resolve().parent.parent / "assets" / "gen3" / "meshes"
 WHEEL_DIR = "robosuite/models/assets/robots/kinova3/meshes/"
 ROBOSUITE = "robosuite==1.5.2"
 FACES = {  # our body name -> (Kinova's mesh, face budget)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.world.scenarios import Q0_PAPER
-from app.world.sim import ROBOT_XML, Sim
+from app.world.sim import Sim
 from controllers import RobotModel
+from tests.gen3 import Q0_PAPER, ROBOT_XML, SCENE_XML
 
 
 @pytest.fixture(scope="session")
@@ -17,7 +17,7 @@ def robot() -> RobotModel:
 
 @pytest.fixture()
 def sim(robot: RobotModel) -> Sim:
-    return Sim(robot.joint_names)
+    return Sim(robot.joint_names, SCENE_XML)
 
 
 def random_states(n: int, seed: int = 0, spread: float = 1.0) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pinocchio as pin
+from tests.gen3 import ROBOT_XML, SCENE_XML
 
-from app.world.sim import ROBOT_XML, SCENE_XML
 
 
 def test_plant_has_no_hidden_forces_or_torque_limits() -> None:

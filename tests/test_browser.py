@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.world.scenarios import SCENARIOS
 from app.web.ui import CAMERA_LOOK_AT, CAMERA_POSITION
 from tests.webapp_helpers import rrd_contents, start_app
 from tests.webapp_helpers import wait_until as _wait_until
+from tests.gen3 import SCENARIOS
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = [

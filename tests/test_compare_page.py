@@ -16,12 +16,12 @@ import pytest
 from PIL import Image
 
 from app.web.compare_ui import OFFSETS
-from app.world.scenarios import SCENARIOS
 from app.telemetry import compare_prefix
 from controllers import CONTROLLER_NAMES
 from tests.test_browser import CHROMIUM, open_page, pick, screenshot
 from tests.test_cli import scalar_series
 from tests.webapp_helpers import rrd_contents, start_app, wait_until
+from tests.gen3 import SCENARIOS, SCENE_XML
 
 
 def test_coarse_arms_keep_their_shape_with_a_quarter_of_the_faces() -> None:
@@ -30,7 +30,6 @@ def test_coarse_arms_keep_their_shape_with_a_quarter_of_the_faces() -> None:
     import mujoco
 
     from app.web.robot_view import ARM_GROUP, coarsen, geom_mesh
-    from app.world.sim import SCENE_XML
 
     model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
     faces = coarse_faces = 0

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.world.scenarios import Q0_PAPER
 from controllers import (
     CONTROLLER_NAMES,
     Goal,
@@ -22,6 +21,7 @@ from controllers import (
 from controllers.barrier import manipulability_row
 from controllers.passivity import task_error
 from controllers.qp import Constraint, Objective, QpSolver
+from tests.gen3 import Q0_PAPER
 
 from .conftest import random_states
 
@@ -275,7 +275,7 @@ def test_fallback_is_stable_in_closed_loop() -> None:
     """Every QP of a 1 s run fails (w1 = w2 = 1e308 overflow AᵀA to inf, refused before piqp): the fallback alone
     must keep the arm bounded and slow it down, at 1 kHz and at 300 Hz."""
     from app.studies import experiment
-    from app.world.scenarios import get_scenario
+    from app.world.robots import get_scenario
     from app.world.session import Session
 
     for rate in (1000.0, 300.0):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from app.studies import experiment
-from app.world.scenarios import get_scenario
+from app.world.robots import get_scenario
 from app.world.session import Session
 from controllers import Goal
 

@@ -10,7 +10,7 @@ from tests.webapp_helpers import wait_until
 
 from app.web.handover import BoundedQueue
 from app.web.live_loop import Event, LiveLoop, Sample, item_bytes
-from app.world.scenarios import get_scenario
+from app.world.robots import get_scenario
 from app.world.session import Session
 from app.web.ui import status_markdown
 

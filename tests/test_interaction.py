@@ -16,12 +16,13 @@ import pytest
 from app.world.drag import MAX_FORCE_N, ActiveDrag, Spring
 from app.world.sim import Sim
 from tests.conftest import random_states
+from tests.gen3 import SCENE_XML
 from tests.test_cli import cli, scalar_series
 from tests.webapp_helpers import start_app, wait_until
 
 
 def test_spring_is_mujocos_perturbation_force_with_the_grab_points_velocity(robot) -> None:
-    sim = Sim(robot.joint_names)
+    sim = Sim(robot.joint_names, SCENE_XML)
     m, d = sim.model, sim.data
     q, v = random_states(1, seed=11)[0]
     sim.reset(q, v)
@@ -44,7 +45,7 @@ def test_spring_is_mujocos_perturbation_force_with_the_grab_points_velocity(robo
 
 def test_rotational_spring_pulls_the_link_back_to_its_grabbed_orientation(robot) -> None:
     """At rest and turned by R R_grabᵀ from the grab, τ = −k_r I log(R R_grabᵀ) (log from pinocchio)."""
-    sim = Sim(robot.joint_names)
+    sim = Sim(robot.joint_names, SCENE_XML)
     m, d = sim.model, sim.data
     q, _ = random_states(1, seed=12)[0]
     sim.reset(q)

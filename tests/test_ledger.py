@@ -19,10 +19,10 @@ import pytest
 from app.studies import experiment
 from app.world.drag import Spring
 from app.world.plant import PlantOptions
-from app.world.scenarios import Q0_PAPER, Scenario, get_scenario
+from app.world.robots import Scenario, get_scenario
 from app.world.session import RELEASE, Session
-from app.world.sim import ROBOT_XML
 from controllers import RobotModel
+from tests.gen3 import Q0_PAPER, ROBOT_XML
 
 
 def run(session: Session, duration: float, schedule: dict[int, dict] | None = None, on_tick=None) -> dict:

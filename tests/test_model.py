@@ -7,8 +7,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from app.world.sim import ROBOT_XML, Sim, joint_mapping
+from app.world.sim import Sim, joint_mapping
 from controllers import RobotModel, Terms
+from tests.gen3 import ROBOT_XML
 
 from .conftest import random_states
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.world.plant import PlantOptions
-from app.world.scenarios import get_scenario
+from app.world.robots import get_scenario
 from app.world.session import Session
 from controllers import Goal
 from controllers.observer import DisturbanceFilter

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from app.studies import experiment
-from app.world.scenarios import get_scenario
+from app.world.robots import get_scenario
 from app.world.session import Session
 
 pytestmark = pytest.mark.slow

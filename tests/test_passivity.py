@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.world.scenarios import Q0_PAPER
 from app.world.sim import Sim
 from controllers import Goal, Params, ReferenceState, RobotModel
 from controllers.passivity import task_error
 from controllers.reference import pose_error
+from tests.gen3 import Q0_PAPER, SCENE_XML
 
 
 def _vdot_mismatch(robot: RobotModel, dt: float, duration: float = 0.3) -> tuple[float, float]:
     """Drive the plant with an arbitrary torque and the reference with an arbitrary input, both stepped at
     dt; return (max |central difference of V − affine V̇|, max |V̇|) along the trajectory."""
-    sim = Sim(robot.joint_names, timestep=dt)
+    sim = Sim(robot.joint_names, SCENE_XML, timestep=dt)
     sim.reset(Q0_PAPER, np.array([0.3, -0.2, 0.4, 0.1, -0.5, 0.2, 0.3]))
     params = Params()
     pose = robot.tool_pose(Q0_PAPER)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from app.world.plant import PlantError, PlantOptions, merge_point_mass
-from app.world.sim import SCENE_XML, Sim
+from app.world.sim import Sim
 from tests.conftest import random_states
+from tests.gen3 import SCENE_XML
 from tests.test_cli import cli
 
 
@@ -28,7 +29,7 @@ def payload_as_a_child_body(mass: float) -> mujoco.MjModel:
 
 @pytest.mark.parametrize("payload", [0.5, 1.5])
 def test_payload_matches_mujocos_own_composite_body(robot, payload: float) -> None:
-    sim = Sim(robot.joint_names, plant=PlantOptions(payload_kg=payload))
+    sim = Sim(robot.joint_names, SCENE_XML, plant=PlantOptions(payload_kg=payload))
     ref_model = payload_as_a_child_body(payload)
     ref_data = mujoco.MjData(ref_model)
     M, M_ref = np.zeros((7, 7)), np.zeros((7, 7))
@@ -43,7 +44,7 @@ def test_payload_matches_mujocos_own_composite_body(robot, payload: float) -> No
     # The drag spring's masses (invweight0) follow the payload. (The tool body's own differs by design: it
     # is taken at that body's centre of mass, which in the reference leaves the payload out.)
     assert np.allclose(sim.model.body_invweight0[:8], ref_model.body_invweight0[:8], rtol=1e-6)
-    assert sim.model.body_invweight0[8, 0] < Sim(robot.joint_names).model.body_invweight0[8, 0]
+    assert sim.model.body_invweight0[8, 0] < Sim(robot.joint_names, SCENE_XML).model.body_invweight0[8, 0]
 
 
 def test_merge_point_mass_is_the_parallel_axis_theorem_by_hand() -> None:
@@ -59,7 +60,7 @@ def test_default_options_leave_the_model_as_the_mjcf_and_options_can_be_undone(r
     fresh = mujoco.MjModel.from_xml_path(str(SCENE_XML))
     fields = ("body_mass", "body_ipos", "body_iquat", "body_inertia", "body_invweight0", "body_subtreemass",
               "dof_damping", "dof_frictionloss", "actuator_forcelimited", "actuator_forcerange")  # fmt: skip
-    sim = Sim(robot.joint_names)
+    sim = Sim(robot.joint_names, SCENE_XML)
     assert all(np.array_equal(getattr(sim.model, f), getattr(fresh, f)) for f in fields)
     sim.set_plant(PlantOptions(payload_kg=1.5, joint_damping=0.5, joint_friction=0.2, torque_limits="gen3"))
     assert sim.model.body_mass[-1] == pytest.approx(2.0) and sim.model.actuator_forcelimited.all()
@@ -69,7 +70,7 @@ def test_default_options_leave_the_model_as_the_mjcf_and_options_can_be_undone(r
 
 
 def test_damping_friction_and_torque_limits_act_in_the_plant(robot) -> None:
-    sim = Sim(robot.joint_names, plant=PlantOptions(joint_damping=0.5, joint_friction=0.2, torque_limits="gen3"))
+    sim = Sim(robot.joint_names, SCENE_XML, plant=PlantOptions(joint_damping=0.5, joint_friction=0.2, torque_limits="gen3"))
     q, v = random_states(1, seed=5)[0]
     sim.reset(q, v)
     assert np.allclose(sim.data.qfrc_passive, -0.5 * v)  # viscous damping, N·m·s/rad
@@ -80,7 +81,7 @@ def test_damping_friction_and_torque_limits_act_in_the_plant(robot) -> None:
     frictional = sim.data.efc_type[: sim.data.nefc] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF
     assert frictional.sum() == 7 and np.all(np.abs(sim.data.efc_force[: sim.data.nefc][frictional]) <= 0.2 + 1e-9)
     assert not sim.set_torque(np.clip(tau, -9, 9))
-    unlimited = Sim(robot.joint_names)
+    unlimited = Sim(robot.joint_names, SCENE_XML)
     unlimited.reset(q, v)
     assert not unlimited.set_torque(tau)
     unlimited.step()

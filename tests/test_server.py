@@ -19,10 +19,10 @@ import pytest
 import rerun.chunk
 from tests.webapp_helpers import free_port, rrd_contents, rrd_times, start_app, wait_until
 
-from app.world.scenarios import SCENARIOS
 from app.web.live_telemetry import port_in_use
 from app.web.robot_view import matrix_from_quat, singularity_tint
 from app.web.ui import MAX_GOAL_DISTANCE_M, clamp_goal
+from tests.gen3 import SCENARIOS
 
 PLOTS = ("/plots/V", "/plots/Vdot", "/plots/mu", "/plots/epsilon")
 

@@ -29,9 +29,9 @@ import numpy as np
 from controllers import CONTROLLER_NAMES, Goal, Params, ReferenceState, reference_input
 
 from .. import telemetry
-from ..usage import check_positive, check_writable
+from ..usage import check_positive, check_writable, fail
 from ..warmup import ensure_compiled
-from ..world.scenarios import get_scenario
+from ..world.robots import DEFAULT_ROBOT, RobotError, get_scenario, load_robot
 from ..world.session import Session
 from . import experiment
 
@@ -54,9 +54,9 @@ def percentiles(samples_s: list[float] | np.ndarray) -> dict[str, float]:
             "p99": float(np.percentile(us, 99)), "max": float(us.max())}  # fmt: skip
 
 
-def collect_states(n_states: int, duration_s: float = 10.0) -> list[BenchState]:
+def collect_states(n_states: int, duration_s: float = 10.0, robot: str = DEFAULT_ROBOT) -> list[BenchState]:
     """n_states states evenly spaced in time along the paper scenario under the proposed controller."""
-    session = Session(get_scenario("paper"), controller_name="proposed")
+    session = Session(get_scenario("paper", robot), controller_name="proposed")
     n_steps = round(duration_s * session.control_rate)
     applied = np.zeros(session.robot.nv)
     keep = set(np.linspace(0, n_steps - 1, n_states).round().astype(int).tolist())
@@ -165,9 +165,9 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
     return out
 
 
-def closed_loop(duration_s: float, record: bool) -> float:
+def closed_loop(duration_s: float, record: bool, robot: str = DEFAULT_ROBOT) -> float:
     """Simulated seconds per wall second of a headless proposed run on the paper scenario at 1 kHz."""
-    session = Session(get_scenario("paper"), controller_name="proposed")
+    session = Session(get_scenario("paper", robot), controller_name="proposed")
     recs, buffer = [], telemetry.TickBuffer(block=500)
     with tempfile.TemporaryDirectory() as tmp:
         if record:
@@ -213,7 +213,8 @@ def machine_parallel_efficiency(workers: int, iterations: int = 2_500_000) -> fl
     return walls[1] / walls[workers]
 
 
-def sweep_throughput(runs: int, run_s: float, workers: int | None = None, rounds: int = 2) -> dict:
+def sweep_throughput(runs: int, run_s: float, workers: int | None = None, rounds: int = 2,
+                     robot: str = DEFAULT_ROBOT) -> dict:  # fmt: skip
     """Runs per wall second of the same short local sweep on 1 worker and on `workers` (default: every core):
     `runs` proposed-controller runs of `run_s` simulated s toward random goals 0.3–0.7 m from the shoulder
     (all reachable, so the runs cost about the same). Both pools are started and warmed up first; then the
@@ -226,7 +227,7 @@ def sweep_throughput(runs: int, run_s: float, workers: int | None = None, rounds
 
     workers = workers or os.cpu_count() or 1
     axes = {"controller": ["proposed"], "epsilon": [Params().epsilon], "control_rate": [1000.0], "push": [0.0]}
-    tasks = build_tasks(RunSpec(scenario="reachable", duration=run_s), random_goals(runs, 0.3, 0.7, seed=0), axes, 0)
+    tasks = build_tasks(RunSpec(scenario="reachable", robot=robot, duration=run_s), random_goals(runs, 0.3, 0.7, seed=0), axes, 0)
     pools = {1: LocalPool(1, ["proposed"]), workers: LocalPool(workers, ["proposed"])}
     wall = dict.fromkeys(pools, 0.0)
     try:
@@ -248,16 +249,16 @@ def sweep_throughput(runs: int, run_s: float, workers: int | None = None, rounds
 
 
 def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print, sweep_runs: int = 16,
-              sweep_run_s: float = 2.0) -> dict:  # fmt: skip
+              sweep_run_s: float = 2.0, robot: str = DEFAULT_ROBOT) -> dict:  # fmt: skip
     """All measurements of `passivity-cbf bench` as one JSON-ready dict."""
     progress(f"bench: collecting {n_states} states along the paper trajectory ...")
-    states = collect_states(n_states)
+    states = collect_states(n_states, robot=robot)
     params = Params()
-    session = Session(get_scenario("paper"))
+    session = Session(get_scenario("paper", robot))
     result: dict = {
         "machine": {"cpus": os.cpu_count(), "cpu_model": cpu_model(), "load_average_1m": os.getloadavg()[0],
                     "python": platform.python_version(), "platform": platform.platform()},
-        "config": {"states": n_states, "repeat": repeat, "closed_loop_s": closed_loop_s},
+        "config": {"robot": robot, "states": n_states, "repeat": repeat, "closed_loop_s": closed_loop_s},
         "states": {"count": len(states), "cbf_active": sum(s.cbf_active for s in states),
                    "passivity_active": sum(s.passivity_active for s in states)},
     }
@@ -277,10 +278,10 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print, 
             "ratio_to_floor": total["median"] / floor_median,
         }
     progress(f"bench: closed loop, {closed_loop_s:g} s simulated, without and with recording ...")
-    result["closed_loop"] = {"sim_s_per_wall_s": closed_loop(closed_loop_s, record=False),
-                             "sim_s_per_wall_s_recording": closed_loop(closed_loop_s, record=True)}  # fmt: skip
+    result["closed_loop"] = {"sim_s_per_wall_s": closed_loop(closed_loop_s, record=False, robot=robot),
+                             "sim_s_per_wall_s_recording": closed_loop(closed_loop_s, record=True, robot=robot)}  # fmt: skip
     progress(f"bench: sweep throughput, {sweep_runs} runs of {sweep_run_s:g} s on 1 worker and on every core ...")
-    result["sweep"] = sweep_throughput(sweep_runs, sweep_run_s)
+    result["sweep"] = sweep_throughput(sweep_runs, sweep_run_s, robot=robot)
     result["machine"]["load_average_1m_end"] = os.getloadavg()[0]
     return result
 
@@ -299,7 +300,8 @@ def cpu_model() -> str:
 def format_table(r: dict) -> str:
     """The human-readable table of a bench result."""
     lines = [
-        f"passivity-cbf bench: {r['states']['count']} states along the paper trajectory (ECBF active on "
+        f"passivity-cbf bench ({r['config'].get('robot', DEFAULT_ROBOT)}): {r['states']['count']} states along the "
+        f"paper trajectory (ECBF active on "
         f"{r['states']['cbf_active']}, V̇ row active on {r['states']['passivity_active']}), {r['config']['repeat']} "
         f"passes; load average {r['machine']['load_average_1m']:.2f} → {r['machine']['load_average_1m_end']:.2f} "
         f"on {r['machine']['cpus']} CPUs ({r['machine'].get('cpu_model', 'unknown CPU')})",
@@ -334,9 +336,13 @@ def main(args: argparse.Namespace) -> int:
                    ("--sweep-runs", args.sweep_runs), ("--sweep-run-s", args.sweep_run_s))  # fmt: skip
     if args.json is not None:
         check_writable(args.json, "--json")
+    try:
+        load_robot(args.robot)
+    except RobotError as err:
+        raise fail("--robot", str(err)) from None
     ensure_compiled()  # after the checks: bad input gets its one line, not the compile progress first
     result = run_bench(args.states, args.repeat, args.closed_loop_s, progress=lambda m: print(m, file=sys.stderr),
-                       sweep_runs=args.sweep_runs, sweep_run_s=args.sweep_run_s)  # fmt: skip
+                       sweep_runs=args.sweep_runs, sweep_run_s=args.sweep_run_s, robot=args.robot)  # fmt: skip
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     print(format_table(result))

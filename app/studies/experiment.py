@@ -140,6 +140,7 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
     us = np.asarray(stats.step_times_s) * 1e6 if stats.step_times_s else np.full(1, np.nan)
     tool_p = session.robot.tool_pose(session.sim.state()[0]).translation
     summary = {
+        "robot": session.description.name,
         "controller": session.controller_name,
         "scenario": session.scenario.name,
         "duration_s": stats.steps * session.dt,

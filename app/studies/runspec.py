@@ -21,8 +21,9 @@ from typing import Any
 from controllers import CONTROLLER_NAMES, Goal, ParamError, Params
 
 from ..world.plant import PlantError, PlantOptions
-from ..world.scenarios import SCENARIOS, get_scenario
-from ..world.session import MAX_PUSH_DURATION, MAX_PUSH_FORCE, Session, Tick, check_push, plant_substeps
+from ..world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, RobotError, get_scenario, load_robot
+from ..world.session import (MAX_PUSH_DURATION, MAX_PUSH_FORCE, Session, Tick, check_push, check_torque_limits,
+                             plant_substeps)
 from .experiment import Drag, Push
 
 Vec3 = tuple[float, float, float]
@@ -45,6 +46,7 @@ class RunSpec:
 
     controller: str = "proposed"
     scenario: str = "paper"
+    robot: str = DEFAULT_ROBOT  # a name under assets/ or a robot folder (app/world/robots.py)
     goal_position: Vec3 | None = None
     goal_rpy: Vec3 | None = None
     epsilon: float = _PARAMS.epsilon
@@ -66,8 +68,12 @@ class RunSpec:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_NAMES:
             raise SpecError("--controller", f"invalid choice {self.controller!r}")
-        if self.scenario not in SCENARIOS:
+        if self.scenario not in SCENARIO_NAMES:
             raise SpecError("--scenario", f"invalid choice {self.scenario!r}")
+        try:
+            load_robot(self.robot)
+        except RobotError as err:
+            raise SpecError("--robot", str(err)) from None
         for name, option in (("goal_position", "--goal"), ("goal_rpy", "--goal-rpy")):
             value = getattr(self, name)
             if value is not None:
@@ -97,7 +103,7 @@ class RunSpec:
                 raise SpecError("--drag", f"the drag at {b.t} s starts before the one at {a.t} s lets go")
         object.__setattr__(self, "drags", drags)
         try:
-            self.plant()
+            check_torque_limits(self.plant(), self.robot)
         except PlantError as err:
             raise SpecError(_option(err.field).replace("-kg", ""), str(err)) from None
 
@@ -109,14 +115,14 @@ class RunSpec:
         return Params(epsilon=self.epsilon, w1=self.w1, w2=self.w2, kp_ref=self.kp_ref, kd_ref=self.kd_ref)
 
     def goal(self) -> Goal:
-        scenario = get_scenario(self.scenario)
+        scenario = get_scenario(self.scenario, self.robot)
         position = self.goal_position if self.goal_position is not None else scenario.goal_position
         rpy = self.goal_rpy if self.goal_rpy is not None else scenario.goal_rpy
         return Goal.from_rpy(rpy, position)
 
     def session(self) -> Session:
         """A fresh session at the spec's initial state."""
-        return Session(get_scenario(self.scenario), controller_name=self.controller, params=self.params(),
+        return Session(get_scenario(self.scenario, self.robot), controller_name=self.controller, params=self.params(),
                        control_rate=self.control_rate, sim_dt=self.sim_dt, goal=self.goal(),
                        plant=self.plant(), qp_torque_limits=self.qp_torque_limits)  # fmt: skip
 
@@ -146,6 +152,8 @@ class RunSpec:
     def argv(self) -> list[str]:
         """The `passivity-cbf` arguments that run this spec alone (floats exact: Python's repr round-trips)."""
         args = ["run", "--controller", self.controller, "--scenario", self.scenario]
+        if self.robot != DEFAULT_ROBOT:
+            args += ["--robot", self.robot]
         if self.goal_position is not None:
             args += ["--goal", *map(repr, self.goal_position)]
         if self.goal_rpy is not None:

@@ -22,7 +22,7 @@ import viser
 
 from ..usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_memory_limit, check_positive, fail
 from ..warmup import ensure_compiled
-from ..world.scenarios import get_scenario
+from ..world.robots import DEFAULT_ROBOT, RobotError, get_scenario, load_robot
 from ..world.session import Session
 from .live_loop import LiveLoop
 from .live_telemetry import LiveTelemetry, RerunServer, live_recording
@@ -40,6 +40,7 @@ class ServeOptions:
     no_rerun: bool = False
     rerun_memory: str = DEFAULT_RERUN_MEMORY  # the proxy's history for late viewers
     scenario: str = "paper"
+    robot: str = DEFAULT_ROBOT  # a name under assets/ or a robot folder (app/world/robots.py)
     controller: str = "proposed"
     compare: bool = False  # start in compare mode (the four controllers side by side)
     recordings_dir: Path = Path("recordings")
@@ -50,7 +51,7 @@ class ServeOptions:
     def from_args(cls, args: argparse.Namespace) -> ServeOptions:
         return cls(host=args.host, port=args.port, rerun_grpc_port=args.rerun_grpc_port,
                    rerun_web_port=args.rerun_web_port, no_rerun=args.no_rerun, rerun_memory=args.rerun_memory,
-                   scenario=args.scenario,
+                   scenario=args.scenario, robot=args.robot,
                    controller=args.controller, compare=args.compare, recordings_dir=args.recordings_dir, control_rate=args.control_rate,
                    live_every=args.live_every)  # fmt: skip
 
@@ -60,7 +61,7 @@ class App:
 
     def __init__(self, options: ServeOptions) -> None:
         self.options = options
-        session = Session(get_scenario(options.scenario), controller_name=options.controller,
+        session = Session(get_scenario(options.scenario, options.robot), controller_name=options.controller,
                           control_rate=options.control_rate)  # fmt: skip
         self.loop = LiveLoop(session)
         self.rerun = None if options.no_rerun else RerunServer(options.host, options.rerun_grpc_port,
@@ -156,6 +157,10 @@ def serve(args: argparse.Namespace) -> int:
     if len(set(ports)) < len(ports):
         raise UsageError(f"passivity-cbf: error: --port, --rerun-grpc-port and --rerun-web-port must differ, got {ports}")
     check_positive(("--control-rate", options.control_rate))
+    try:
+        load_robot(options.robot)
+    except RobotError as err:
+        raise fail("--robot", str(err)) from None
     try:
         check_memory_limit(options.rerun_memory)
     except ValueError as err:

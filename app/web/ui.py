@@ -25,7 +25,7 @@ import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError
 
-from ..world.scenarios import SCENARIOS
+from ..world.robots import get_scenario
 from ..world.session import Tick
 from .compare_ui import OFFSETS, CompareView, compare_status_markdown
 from .interaction_ui import InteractionPanel
@@ -302,7 +302,7 @@ class ControlPanel:
         label = self._check_option(self.preset, self._initial_preset())
         if label is None:
             return
-        s = SCENARIOS[PRESETS[label]]
+        s = get_scenario(PRESETS[label], self.loop.session.scenario.robot)
         self._move_goal(Goal.from_rpy(s.goal_rpy, s.goal_position))
         self.loop.notify(f"goal preset: {label}")
 

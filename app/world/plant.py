@@ -6,8 +6,9 @@ The controller's pinocchio model is built from the MJCF and never sees these; on
 - `payload_kg`: a point mass at the tool site, merged into the tool's body (mass, centre of mass and
   inertia by the parallel-axis theorem), as if the arm carried an object the controller does not know.
 - `joint_damping` (N·m·s/rad) and `joint_friction` (N·m, MuJoCo's dry `frictionloss`) on every arm joint.
-- `torque_limits="gen3"`: the motors saturate at the Gen3 actuators' torque limits (the `forcerange` of
-  each `<motor>` in gen3.xml, which is stored there but not enforced unless this option is on).
+- `torque_limits="motors"` (or the robot's name, e.g. "gen3"): the motors saturate at the actuators' torque
+  limits (the `forcerange` of each `<motor>` in the robot's MJCF, stored there but not enforced unless this
+  option is on). A robot's name names its own limits only (`Session` refuses "panda" on the Gen3).
 
 With the defaults the model is exactly the MJCF's.
 """
@@ -20,8 +21,10 @@ from dataclasses import asdict, dataclass
 import mujoco
 import numpy as np
 
-TORQUE_LIMIT_SETS = ("gen3",)
-MAX_PAYLOAD_KG = 10.0  # beyond any plausible Gen3 load (its rated payload is 4 kg mid-range)
+from .robots import robot_names
+
+TORQUE_LIMIT_SETS = ("motors", *robot_names())
+MAX_PAYLOAD_KG = 10.0  # beyond any plausible load of these arms (the Gen3 and the Panda are rated 4 and 3 kg)
 
 
 class PlantError(ValueError):
@@ -39,7 +42,7 @@ class PlantOptions:
     payload_kg: float = 0.0  # point mass at the tool site, kg
     joint_damping: float = 0.0  # viscous damping on every joint, N·m·s/rad
     joint_friction: float = 0.0  # dry friction (MuJoCo frictionloss) on every joint, N·m
-    torque_limits: str | None = None  # None (unlimited, the paper's Assumption 1) or "gen3"
+    torque_limits: str | None = None  # None (unlimited, the paper's Assumption 1), "motors" or a robot's name
 
     def __post_init__(self) -> None:
         for name, high in (("payload_kg", MAX_PAYLOAD_KG), ("joint_damping", math.inf), ("joint_friction", math.inf)):

@@ -13,6 +13,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -35,9 +36,9 @@ from controllers.sampling import sampling_margin
 
 from .drag import Spring
 from .ledger import PassivityLedger
-from .plant import PlantOptions
-from .scenarios import RECOVERY_POSTURE, Scenario
-from .sim import ROBOT_XML, Sim
+from .plant import PlantError, PlantOptions
+from .robots import Scenario, load_robot
+from .sim import Sim
 
 MAX_JOINT_SPEED = 50.0  # ‖v‖, rad/s: beyond this, with no disturbance acting lately, a run has blown up (DESIGN §6)
 MAX_TRANSIENT_SPEED = 1000.0  # ‖v‖, rad/s: beyond this a run has blown up whatever acts on it
@@ -120,6 +121,13 @@ class Tick(NamedTuple):
         return self.terms.p
 
 
+def check_torque_limits(plant: PlantOptions, robot: str) -> None:
+    """A robot's name as `torque_limits` names that robot's own motors: PlantError for another's."""
+    limits = plant.torque_limits
+    if limits not in (None, "motors") and limits != Path(robot).name:
+        raise PlantError("torque_limits", f"{limits!r} names another robot's motors; this is {robot!r} (use 'motors')")
+
+
 def check_push(force: np.ndarray, duration: float) -> np.ndarray:
     """The push force as a (3,) float array; ValueError naming what is wrong with it."""
     f = np.asarray(force, dtype=float)
@@ -163,8 +171,11 @@ class Session:
         check_controller(self.controller_name)
         self.substeps = plant_substeps(self.control_rate, self.sim_dt)
         self.dt = 1.0 / self.control_rate
-        self.robot = RobotModel.from_mjcf(ROBOT_XML)
-        self.sim = Sim(self.robot.joint_names, timestep=self.dt / self.substeps, plant=self.plant)
+        self.description = load_robot(self.scenario.robot)  # the arm's folder under assets/ (robots.py)
+        check_torque_limits(self.plant, self.description.name)
+        self.robot = RobotModel.from_mjcf(self.description.mjcf, self.description.tool_site)
+        self.sim = Sim(self.robot.joint_names, self.description.scene, timestep=self.dt / self.substeps,
+                       tool_site=self.description.tool_site, plant=self.plant)  # fmt: skip
         self.ledger = PassivityLedger()
         self.observer = MomentumObserver(self.robot.nv)
         self._ideal = DisturbanceFilter(self.robot.nv)  # the observer's filter fed with the plant's true τ_ext
@@ -204,6 +215,8 @@ class Session:
             check_controller(controller)
         if push is not None:
             push = check_push(push, push_duration)
+        if plant is not None:
+            check_torque_limits(plant, self.description.name)
         with self._lock:
             r = self._requests
             r.controller = controller or r.controller
@@ -290,7 +303,7 @@ class Session:
             robot = self.robot.model
             controller = self._controllers[name] = make_controller(
                 name, self.scenario.q0, joint_limits=(robot.lowerPositionLimit, robot.upperPositionLimit),
-                recovery_posture=RECOVERY_POSTURE, control_period=self.dt,
+                recovery_posture=self.description.recovery_posture, control_period=self.dt,
                 actuator_limits=self.sim.plant_config.torque_limits, torque_rows=self.qp_torque_limits,
             )
             q, v = self.sim.state()

@@ -18,11 +18,6 @@ import numpy as np
 from .drag import ActiveDrag, Spring, SpringWrench
 from .plant import PlantConfigurator, PlantOptions
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets" / "kinova_gen3"
-ROBOT_XML = ASSETS / "gen3.xml"
-SCENE_XML = ASSETS / "scene.xml"
-
-
 @dataclass(frozen=True, slots=True)
 class JointMapping:
     """Where the model's joints live in MuJoCo: qpos, qvel/dof and actuator indices, model order."""
@@ -67,7 +62,7 @@ class ExternalStep(NamedTuple):
 class Sim:
     """The simulated plant. Time in s, torques N·m, forces N."""
 
-    def __init__(self, joint_names: list[str], scene: Path = SCENE_XML, timestep: float | None = None,
+    def __init__(self, joint_names: list[str], scene: Path, timestep: float | None = None,
                  tool_site: str = "tool", plant: PlantOptions | None = None) -> None:  # fmt: skip
         self.model = mujoco.MjModel.from_xml_path(str(scene))
         if timestep is not None:

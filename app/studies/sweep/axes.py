@@ -32,7 +32,7 @@ PUSH_DURATION = 0.2  # s, as `run --push`
 PUSH_AT = 0.25  # fraction of the run's duration at which a sweep's push or drag starts
 DRAG_OFFSET_M = 0.3  # a sweep's drag moves the spring's target this far (over Drag.ramp, then holds it)
 # axis name -> RunSpec field it sets (the disturbance axes push and drag build their own specs)
-SPEC_FIELDS = {"controller": "controller", "epsilon": "epsilon", "control_rate": "control_rate", "w1": "w1", "w2": "w2",
+SPEC_FIELDS = {"robot": "robot", "controller": "controller", "epsilon": "epsilon", "control_rate": "control_rate", "w1": "w1", "w2": "w2",
                "kp_ref": "kp_ref", "kd_ref": "kd_ref", "payload": "payload_kg"}  # fmt: skip
 
 
@@ -132,8 +132,9 @@ def parse_goals(text: str, shell: tuple[float, float], seed: int) -> list[GoalPo
 
 def disturbance_direction(seed: int, goal_index: int, axes: dict[str, Any], stream: int) -> np.ndarray:
     """A unit vector uniform on the sphere, fixed by the seed, the goal and the axis values other than the
-    controller (so every controller gets the same one); `stream` tells the push's from the drag's."""
-    cell = {k: v for k, v in axes.items() if k != "controller"}
+    controller and the robot (so every controller and every arm gets the same one); `stream` tells the push's from
+    the drag's."""
+    cell = {k: v for k, v in axes.items() if k not in ("controller", "robot")}
     digest = hashlib.sha256(json.dumps(cell, sort_keys=True).encode()).digest()
     direction = np.random.default_rng([seed, goal_index, int.from_bytes(digest[:8], "little"), stream]).normal(size=3)
     return direction / np.linalg.norm(direction)

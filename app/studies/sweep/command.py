@@ -22,13 +22,13 @@ from controllers import CONTROLLER_NAMES, Params
 
 from ...usage import fail
 from ...world.plant import TORQUE_LIMIT_SETS
-from ...world.scenarios import SCENARIOS
+from ...world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, RobotError, load_robot
 from ..runspec import RunSpec, SpecError
 from . import report
 from .axes import GoalsError, Task, build_tasks, parse_goals
 from .store import RunStore
 
-AXES = ("controller", "epsilon", "control_rate", "push", "drag", "payload", "w1", "w2", "kp_ref", "kd_ref")
+AXES = ("robot", "controller", "epsilon", "control_rate", "push", "drag", "payload", "w1", "w2", "kp_ref", "kd_ref")
 REPORT = "report.md"
 RRD = "sweep.rrd"
 INVOCATIONS = "invocations.jsonl"
@@ -64,7 +64,9 @@ def add_parser(sub: argparse._SubParsersAction, finite) -> None:
     p.add_argument("--qp-torque-limits", action="store_true", help="the QP controllers keep |τ| within the motor limits")
     p.add_argument("--duration", type=finite, default=10.0, help="simulated time per run, s (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random goals and push directions")
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="reachable",
+    p.add_argument("--robot", nargs="+", default=[DEFAULT_ROBOT], metavar="NAME|PATH",
+                   help=f"arms, each a name under assets/ or a robot folder (default {DEFAULT_ROBOT})")
+    p.add_argument("--scenario", choices=SCENARIO_NAMES, default="reachable",
                    help="supplies q₀ and the reference's start (default reachable: at the tool, at rest)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local worker processes (default: cores)")
     p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
@@ -88,6 +90,11 @@ def tasks_from_args(args: argparse.Namespace) -> list[Task]:
     for option, values in (("--push", args.push), ("--drag", args.drag), ("--payload", args.payload)):
         if any(not m >= 0 for m in values):
             raise fail(option, f"values must be non-negative, got {values}")
+    for robot in args.robot:
+        try:
+            load_robot(robot)
+        except RobotError as err:
+            raise fail("--robot", str(err)) from None
     try:
         goals = parse_goals(args.goals, (r_min, r_max), args.seed)
     except GoalsError as err:
