@@ -375,3 +375,28 @@ def test_scene_poses_the_arm_like_mujoco_and_tints_it_near_the_singularity(app) 
     view.set_tint(0.0)
     assert view.set_tint(1.0) and not view.set_tint(1.0)  # colours resent only on a visible change
     assert all(handle.color[0] > 200 and handle.color[1] < 40 for handle, _ in view._meshes)
+
+
+def test_the_robot_chooser_switches_every_arm_at_the_next_reset(app) -> None:
+    """Chosen on the page, the Panda takes over at the next Reset only: its session, its view, its goal, its
+    payload limit and its motors; an unknown robot is refused with a notice and the dropdown snaps back."""
+    panel = app.panel
+    assert not app.loop.set_robot("nosuch") and "robot refused" in notices(app)[-1]
+    panel.robot_choice.value = "panda"
+    panel._on_robot()
+    time.sleep(0.2)
+    assert app.loop.robot == "gen3" and notices(app)[-1] == "robot → panda at the next Reset"
+    app.loop.reset()
+    wait_until(lambda: app.loop.robot == "panda" and "Franka Panda" in panel.header.content, what="the switch")
+    panda = app.loop.session
+    assert panda.description.joint_names[0] == "joint1" and panda.sim.model.nu == 7
+    goal = panda.scenario.goal_position  # the same preset (paper), the Panda's goal
+    np.testing.assert_allclose(app.loop.goal.p, goal)
+    np.testing.assert_allclose(panel.gizmo.position, goal)
+    assert panel.robot is panel._views["panda"] and not panel._views["gen3"].ghost.visible
+    assert panel.interaction.payload.max == panda.description.max_payload_kg == 3.0
+    panel.interaction.limits.value = True
+    panel.interaction._on_plant()
+    assert app.loop.plant.torque_limits == "panda"
+    wait_until(lambda: app.loop.latest is not None and app.loop.latest.t > 0.5, what="the Panda to run")
+    assert app.loop.latest.q.shape == (7,) and app.loop.latest.command.controller == "proposed"

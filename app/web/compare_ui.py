@@ -98,8 +98,9 @@ class CompareView:
     """The four arms, their labels, goals and status; built hidden, shown by `show(True)`."""
 
     def __init__(self, server: viser.ViserServer, loop: LiveLoop, interaction: InteractionPanel, history: int,
-                 plot_order: float) -> None:  # fmt: skip
-        """`history` is the plot's length in render frames, `plot_order` its place in the panel (viser's order)."""
+                 plot_order: float, prefix: str = "/compare") -> None:  # fmt: skip
+        """`history` is the plot's length in render frames, `plot_order` its place in the panel (viser's order),
+        `prefix` the scene node its arms go under (one per robot the page has shown)."""
         self.server, self.loop = server, loop
         scene, sim = server.scene, loop.session.sim
         self.frames: dict[str, viser.FrameHandle] = {}
@@ -107,13 +108,13 @@ class CompareView:
         self.tools: dict[str, viser.FrameHandle] = {}
         self.goals: dict[str, viser.FrameHandle] = {}
         centre = np.mean(list(OFFSETS.values()), axis=0)
-        self.floor = scene.add_grid("/compare/floor", width=len(OFFSETS) * ARM_SPACING_M + 2.0, height=3.0,
+        self.floor = scene.add_grid(f"{prefix}/floor", width=len(OFFSETS) * ARM_SPACING_M + 2.0, height=3.0,
                                     cell_size=0.1, section_size=0.5, position=centre, visible=False)  # fmt: skip
         for i, name in enumerate(CONTROLLER_NAMES):
-            root = f"/compare/{name}"
+            root = f"{prefix}/{name}"
             self.frames[name] = scene.add_frame(root, show_axes=False, position=OFFSETS[name], visible=False)
-            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, root=f"{root}/robot", shadows=False,
-                                         coarse=True)
+            self.views[name] = RobotView(scene, sim.model, sim.map.qpos, tool_site=loop.session.description.tool_site,
+                                         root=f"{root}/robot", shadows=False, coarse=True)  # fmt: skip
             scene.add_image(f"{root}/label", name_plate(name), LABEL_WIDTH_M, LABEL_WIDTH_M / 4, format="png",
                             position=(0.0, -0.35, 0.06), wxyz=FACING_MINUS_Y, cast_shadow=False,
                             receive_shadow=False)  # fmt: skip
@@ -150,6 +151,12 @@ class CompareView:
             with client.atomic():
                 client.camera.up_direction = (0.0, 0.0, 1.0)
                 client.camera.position, client.camera.look_at = position, look_at
+
+    def hide(self) -> None:
+        """Hide the arms and the plot (another robot's compare view takes over), cameras untouched."""
+        for frame in self.frames.values():
+            frame.visible = False
+        self.floor.visible = self.plot.visible = False
 
     def ticks(self) -> dict[str, Tick | None]:
         """Each arm's latest tick, by controller."""

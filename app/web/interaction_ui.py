@@ -26,7 +26,8 @@ import viser.uplot as uplot
 
 from ..world.drag import MAX_FORCE_N, Spring
 from ..world.plant import PlantError, PlantOptions
-from ..world.session import Session, Tick
+from ..world.robots import Robot
+from ..world.session import Session, Tick, motor_limits_option
 from .live_loop import LiveLoop
 from .robot_view import RobotView
 
@@ -159,7 +160,11 @@ class InteractionPanel:
 
     def __init__(self, server: viser.ViserServer, loop: LiveLoop, view: RobotView) -> None:
         self.loop = loop
+        self.server = server
         self.drags = [MouseDrag(server, loop, view)]  # compare mode adds one per arm (`add_drag`)
+        self._single = {id(view): self.drags[0]}  # each robot's single-arm view's spring
+        self._drag = self.drags[0]
+        self.max_payload_kg = min(MAX_PAGE_PAYLOAD_KG, loop.session.description.max_payload_kg)
         self.arrow = ForceArrow(server)
         self._history: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=LEDGER_WINDOW)
         self._max_margin = -np.inf
@@ -176,17 +181,19 @@ class InteractionPanel:
             self.reset_ledger = gui.add_button("Reset ledger", hint="restart S and L at the current state")
             self.reset_ledger.on_click(lambda _e: self.loop.restart_ledger())
             plant = loop.session.sim.plant
-            self.payload = gui.add_slider("Payload (kg)", min=0.0, max=MAX_PAGE_PAYLOAD_KG, step=0.1,
+            self.payload = gui.add_slider("Payload (kg)", min=0.0, max=self.max_payload_kg, step=0.1,
                                           initial_value=plant.payload_kg,
-                                          hint="point mass at the tool, plant only, applied at the next reset; at most 4 kg (the Gen3's rated "
-                                               "payload), where 200 of 200 random goals kept every guarantee (docs/guarantees.md, robustness)")  # fmt: skip
+                                          hint="point mass at the tool, plant only, applied at the next reset; at most the arm's rated "
+                                               "payload (the Gen3's 4 kg, where 200 of 200 random goals kept every guarantee: "
+                                               "docs/guarantees.md, robustness)")  # fmt: skip
             self.damping = gui.add_slider("Joint damping", min=0.0, max=2.0, step=0.05, initial_value=plant.joint_damping,
                                           hint="N·m·s/rad on every joint, plant only; at the next reset")  # fmt: skip
             self.friction = gui.add_slider("Joint friction", min=0.0, max=2.0, step=0.05,
                                            initial_value=plant.joint_friction,
                                            hint="dry friction, N·m on every joint, plant only; at the next reset")  # fmt: skip
-            self.limits = gui.add_checkbox("Gen3 torque limits", initial_value=plant.torque_limits is not None,
-                                           hint="clamp the motors at 39 N·m (joints 1–4) / 9 N·m (5–7); next reset")  # fmt: skip
+            self.limits = gui.add_checkbox("Motor torque limits", initial_value=plant.torque_limits is not None,
+                                           hint="clamp the motors at the arm's torque limits (its MJCF's forcerange: the "
+                                                "Gen3's 39 N·m on joints 1–4, 9 N·m on 5–7); next reset")  # fmt: skip
         self._plant_handles = (self.payload, self.damping, self.friction, self.limits)
         self._requested = plant
         for handle in self._plant_handles:
@@ -195,11 +202,11 @@ class InteractionPanel:
     def _on_plant(self) -> None:
         """Validate the page's plant controls (viser does not) and ask for them at the next reset."""
         try:
-            if not float(self.payload.value) <= MAX_PAGE_PAYLOAD_KG:
-                raise PlantError("payload_kg", f"the page offers at most {MAX_PAGE_PAYLOAD_KG:g} kg")
+            if not float(self.payload.value) <= self.max_payload_kg:
+                raise PlantError("payload_kg", f"the page offers at most {self.max_payload_kg:g} kg for this arm")
             options = PlantOptions(payload_kg=float(self.payload.value), joint_damping=float(self.damping.value),
                                    joint_friction=float(self.friction.value),
-                                   torque_limits="gen3" if self.limits.value else None)  # fmt: skip
+                                   torque_limits=motor_limits_option(self.loop.robot) if self.limits.value else None)  # fmt: skip
         except (PlantError, TypeError, ValueError) as err:
             self.loop.notify(f"plant controls: {err}; kept {self._requested.describe()}", "WARN")
             old = self._requested
@@ -213,7 +220,23 @@ class InteractionPanel:
     @property
     def drag(self) -> MouseDrag:
         """The single arm's mouse spring."""
-        return self.drags[0]
+        return self._drag
+
+    def add_single_drag(self, view: RobotView) -> None:
+        """The mouse spring of another robot's single-arm view."""
+        self._single[id(view)] = drag = MouseDrag(self.server, self.loop, view)
+        self.drags.append(drag)
+
+    def use_single_drag(self, view: RobotView) -> None:
+        """`view`'s spring becomes the single arm's (`drag`)."""
+        self._drag = self._single[id(view)]
+
+    def set_robot(self, robot: Robot) -> None:
+        """Render thread, after a robot switch: the payload slider's end is the new arm's rated payload."""
+        self.max_payload_kg = min(MAX_PAGE_PAYLOAD_KG, robot.max_payload_kg)
+        self.payload.max = self.max_payload_kg
+        if float(self.payload.value) > self.max_payload_kg:
+            self.payload.value = self.max_payload_kg
 
     def add_drag(self, drag: MouseDrag) -> None:
         """Another arm's mouse spring (compare mode): drawn and reported with the others."""

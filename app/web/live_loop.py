@@ -29,7 +29,8 @@ from controllers import CONTROLLER_NAMES, Goal, Params, check_controller
 
 from ..world.drag import Spring
 from ..world.plant import PlantOptions
-from ..world.session import RELEASE, Session, Tick
+from ..world.robots import RobotError, get_scenario, load_robot
+from ..world.session import RELEASE, Session, Tick, motor_limits_option
 from .handover import BoundedQueue
 
 STATS_WINDOW_S = 1.0  # status statistics are over the last second of wall time
@@ -150,6 +151,7 @@ class LiveLoop:
         self.controller_name = session.controller_name
         self.goal = session.goal
         self.plant: PlantOptions | None = None  # the latest plant asked for (every arm gets it at its next reset)
+        self.next_robot: str | None = None  # a robot chosen on the page: every arm becomes it at the next reset
         self._wall = np.full(_RING, -np.inf)
         self._tick_time = np.zeros(_RING)
         self._count = 0
@@ -288,11 +290,53 @@ class LiveLoop:
         self.notify(f"push {np.round(force, 1).tolist()} N for {duration:g} s")
 
     def reset(self) -> None:
-        """Arm to q₀ at the next tick; while paused, one tick runs at once so the page shows it."""
-        self._each(reset=True)
+        """Arm to q₀ at the next tick; while paused, one tick runs at once so the page shows it. With a robot
+        chosen since (`set_robot`), every arm becomes that robot, at its q₀, toward the same scenario's goal."""
         self._step_once.set()
-        self.notify("reset: arm to q₀, reference to its start pose, goal kept")
+        if self.next_robot is not None and self.next_robot != self.robot:
+            self._switch_robot(self.next_robot)
+        else:
+            self._each(reset=True)
+            self.notify("reset: arm to q₀, reference to its start pose, goal kept")
+        self.next_robot = None
         self._log_ledger_restart()
+
+    @property
+    def robot(self) -> str:
+        """The robot the arms are (its `load_robot` name)."""
+        return self.session.description.name
+
+    def set_robot(self, name: str) -> bool:
+        """Choose the robot every arm becomes at the next reset; False (and a notice) if it cannot be loaded."""
+        try:
+            load_robot(name)
+        except RobotError as err:
+            self.notify(f"robot refused: {err}", "WARN")
+            return False
+        self.next_robot = name
+        self.notify(f"robot → {name} at the next Reset" if name != self.robot else f"robot stays {name}")
+        return True
+
+    def _switch_robot(self, name: str) -> None:
+        """Build the new robot's arms here (the caller's thread), in the current mode, and let the control thread
+        swap them in; a plant option naming the old robot's motors names the new one's."""
+        old = self.session
+        scenario = get_scenario(old.scenario.name, name)
+        plant = self.plant or old.plant
+        if plant.torque_limits not in (None, "motors"):
+            plant = PlantOptions(**(plant.as_dict() | {"torque_limits": motor_limits_option(name)}))
+        self.plant = plant
+        self.goal = Goal.from_rpy(scenario.goal_rpy, scenario.goal_position)
+        labels = CONTROLLER_NAMES if self.compare else (None,)
+
+        def arm(label: str | None) -> Arm:
+            return Arm(Session(scenario, controller_name=label or self.controller_name, params=self.params,
+                               control_rate=old.control_rate, sim_dt=old.sim_dt, goal=self.goal, plant=plant,
+                               qp_torque_limits=old.qp_torque_limits))  # fmt: skip
+
+        with self._arms_lock:
+            self._pending_arms = tuple((arm(label), label) for label in labels)
+        self.notify(f"robot → {name}: every arm at its q₀, goal {scenario.name}'s")
 
     def _log_ledger_restart(self) -> None:
         """Mark the session's own ledger restart (reset, controller switch) in the Rerun event log only."""

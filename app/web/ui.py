@@ -25,7 +25,7 @@ import viser.uplot as uplot
 
 from controllers import CONTROLLER_NAMES, Goal, ParamError
 
-from ..world.robots import get_scenario
+from ..world.robots import get_scenario, load_robot, robot_names
 from ..world.session import Tick
 from .compare_ui import OFFSETS, CompareView, compare_status_markdown
 from .interaction_ui import InteractionPanel
@@ -175,10 +175,17 @@ class ControlPanel:
             maxlen=int(PLOT_WINDOW_S * RENDER_HZ))
         self._build_scene()
         self._build_gui(rerun_url)
-        self.compare_view: CompareView | None = None  # built on the first switch to compare mode
+        self._compare_views: dict[str, CompareView] = {}  # by robot, each built on its first switch to compare mode
+        self._views = {self.loop.robot: self.robot}  # the single arm's view of each robot shown so far
+        self._shown_robot = self.loop.robot
         self._shown_compare = False  # the mode the page shows (the loop switches at its next tick)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._render_loop, name="render", daemon=True)
+
+    @property
+    def compare_view(self) -> CompareView | None:
+        """Compare mode's four arms of the robot the loop runs (None until first shown)."""
+        return self._compare_views.get(self._shown_robot)
 
     # -- page -------------------------------------------------------------------------------------
 
@@ -186,7 +193,7 @@ class ControlPanel:
         scene, sim = self.server.scene, self.loop.session.sim
         scene.set_up_direction("+z")
         self.floor = scene.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
-        self.robot = RobotView(scene, sim.model, sim.map.qpos)
+        self.robot = RobotView(scene, sim.model, sim.map.qpos, tool_site=self.loop.session.description.tool_site)
         self.tool = scene.add_frame("/tool", axes_length=0.1, axes_radius=0.005)
         goal = self.loop.goal
         self.gizmo = scene.add_transform_controls("/goal", scale=0.25, position=goal.p, wxyz=quat_from_matrix(goal.R),
@@ -198,7 +205,8 @@ class ControlPanel:
         gui = self.server.gui
         gui.configure_theme(control_width="large", show_share_button=False)
         link = f"[Open the live plots in Rerun ↗]({rerun_url})" if rerun_url else "Rerun live stream off"
-        gui.add_markdown(f"**passivity-cbf** · Gen3 in MuJoCo · {link}")
+        self._link = link
+        self.header = gui.add_markdown(self._header())
         self.status = gui.add_markdown("starting…")
         self.plot = gui.add_uplot(
             tuple(np.zeros(2) for _ in range(5)),
@@ -227,6 +235,11 @@ class ControlPanel:
                 handle.on_update(lambda _e, spec=spec: self._on_param(spec))
                 self.sliders[spec.field] = handle
         with gui.add_folder("Goal and arm"):
+            robots = tuple(dict.fromkeys((*robot_names(), self.loop.robot)))
+            self.robot_choice = gui.add_dropdown("Robot", robots, initial_value=self.loop.robot,
+                                                 hint="the arm, applied at the next Reset (at its q₀, toward the same "
+                                                      "goal preset's goal)")  # fmt: skip
+            self.robot_choice.on_update(lambda _e: self._on_robot())
             self.preset = gui.add_dropdown("Goal preset", tuple(PRESETS), initial_value=self._initial_preset())
             self.preset.on_update(lambda _e: self._on_preset())
             self.goal_to_tool_button = gui.add_button("Goal to tool", hint="the goal (and its gizmo) to the tool's pose")
@@ -253,6 +266,41 @@ class ControlPanel:
             self.stop_button.on_click(lambda event: self._on_stop_recording(event.client))
         with gui.add_folder("Notices"):  # last: its height changes, so nothing below it moves
             self.notices = gui.add_markdown("")
+
+    def _header(self) -> str:
+        return f"**passivity-cbf** · {self.loop.session.description.title} in MuJoCo · {self._link}"
+
+    def _on_robot(self) -> None:
+        name = self._check_option(self.robot_choice, self.loop.robot)
+        if name is not None and not self.loop.set_robot(name):
+            self.robot_choice.value = self.loop.robot
+
+    def _show_robot(self) -> None:
+        """Render thread: draw the robot the loop now runs (its single view and, in compare mode, its four arms),
+        hide the last one's, and move the gizmo to the new goal."""
+        old = self._shown_robot
+        self._shown_robot = name = self.loop.robot
+        session = self.loop.session
+        if name not in self._views:
+            view = RobotView(self.server.scene, session.sim.model, session.sim.map.qpos,
+                             tool_site=session.description.tool_site, root=f"/robot_{len(self._views)}")  # fmt: skip
+            self._views[name] = view
+            self.interaction.add_single_drag(view)
+        self.robot.set_visible(False)
+        self.robot = self._views[name]
+        self.robot.set_visible(not self._shown_compare)
+        self.interaction.use_single_drag(self.robot)
+        if old in self._compare_views:
+            self._compare_views[old].hide()
+        if self._shown_compare:
+            self._shown_compare = False
+            self._show_compare(True)
+        goal = self.loop.goal
+        self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
+        self.interaction.set_robot(session.description)
+        if self.robot_choice.value != name:
+            self.robot_choice.value = name
+        self.header.content = self._header()  # last: the page names the new robot once all of it is drawn
 
     def _initial_preset(self) -> str:
         by_scenario = {name: label for label, name in PRESETS.items()}
@@ -385,6 +433,8 @@ class ControlPanel:
         while not self._stop.wait(1.0 / RENDER_HZ):
             tick = self.loop.latest
             try:
+                if self.loop.robot != self._shown_robot:
+                    self._show_robot()
                 if self.loop.compare != self._shown_compare:
                     self._show_compare(self.loop.compare)
                 with self.server.atomic():
@@ -407,8 +457,9 @@ class ControlPanel:
     def _show_compare(self, on: bool) -> None:
         """Switch the page to the mode the loop runs: four arms or one (render thread)."""
         if on and self.compare_view is None:
-            self.compare_view = CompareView(self.server, self.loop, self.interaction, self._history.maxlen or 300,
-                                            self.plot.order + 0.5)
+            self._compare_views[self._shown_robot] = CompareView(
+                self.server, self.loop, self.interaction, self._history.maxlen or 300, self.plot.order + 0.5,
+                prefix="/compare" if not self._compare_views else f"/compare_{len(self._compare_views)}")
         self._shown_compare = on
         self.robot.set_visible(not on)
         self.tool.visible = self.floor.visible = not on

@@ -36,7 +36,7 @@ from controllers.sampling import sampling_margin
 
 from .drag import Spring
 from .ledger import PassivityLedger
-from .plant import PlantError, PlantOptions
+from .plant import TORQUE_LIMIT_SETS, PlantError, PlantOptions
 from .robots import Scenario, load_robot
 from .sim import Sim
 
@@ -126,6 +126,12 @@ def check_torque_limits(plant: PlantOptions, robot: str) -> None:
     limits = plant.torque_limits
     if limits not in (None, "motors") and limits != Path(robot).name:
         raise PlantError("torque_limits", f"{limits!r} names another robot's motors; this is {robot!r} (use 'motors')")
+
+
+def motor_limits_option(robot: str) -> str:
+    """The `torque_limits` value that clamps `robot`'s motors: its name when it ships under assets/, else "motors"."""
+    name = Path(robot).name
+    return name if name in TORQUE_LIMIT_SETS and Path(robot).name == robot else "motors"
 
 
 def check_push(force: np.ndarray, duration: float) -> np.ndarray:

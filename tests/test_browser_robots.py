@@ -1,0 +1,86 @@
+"""The robot chooser in a real headless Chromium: the page switches to the Franka Panda at the next Reset
+(every arm becomes the Panda, drawn on the page) and its goal gizmo drags with the mouse, moving the goal the
+Panda tracks.
+
+Set PASSIVITY_CBF_PANDA_SCREENSHOT=path.png to keep the page's screenshot (the README's picture)."""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from app.world.robots import load_robot
+from tests.test_browser import ARGS, CHROMIUM, TIMEOUT_MS, arm_pixels, pick, screenshot
+from tests.test_browser_drag import dismiss_toasts, drag, on_screen
+from tests.webapp_helpers import start_app, wait_until
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (scripts/setup.sh)"),
+]
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    app = start_app(tmp_path_factory.mktemp("recordings"), scenario="reachable")
+    yield app
+    app.stop()
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory, served):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        context = pw.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("profile")), executable_path=str(CHROMIUM), args=ARGS, headless=True,
+            viewport={"width": 1200, "height": 720},
+        )  # fmt: skip
+        context.set_default_timeout(TIMEOUT_MS)
+        page = context.new_page()
+        page.goto(served.url)
+        page.get_by_text("Connected").first.wait_for(timeout=60_000)
+        wait_until(lambda: served.server.get_clients(), timeout=60, what="the tab to register")
+        for _ in range(50):
+            if dismiss_toasts(page):
+                break
+            page.wait_for_timeout(200)
+        yield page
+        context.close()
+
+
+def test_the_page_switches_to_the_panda_and_drags_its_goal(served, page) -> None:
+    app = served
+    pick(page, "Robot", "panda")
+    page.get_by_text("robot → panda at the next Reset").first.wait_for()
+    assert app.loop.robot == "gen3"  # not before the Reset
+    page.get_by_role("button", name="Reset", exact=True).click()
+    wait_until(lambda: app.loop.robot == "panda" and "Franka Panda" in app.panel.header.content, timeout=60,
+               what="every arm to become the Panda")  # fmt: skip
+    goal = load_robot("panda").scenarios["reachable"]
+    wait_until(lambda: np.allclose(app.loop.latest.goal.p, goal.goal_position), what="the Panda's reachable goal")
+    page.get_by_text("Franka Panda in MuJoCo").first.wait_for()
+    counts = []
+    wait_until(lambda: counts.append(arm_pixels(screenshot(page))) or counts[-1] > 800, timeout=60,
+               what=lambda: f"the Panda on screen (arm pixel counts {counts})")  # fmt: skip
+    wait_until(lambda: app.loop.latest.t > 2.0, timeout=60, what="the Panda to settle on its goal")
+
+    # Drag the gizmo's x arrow (its local x axis, 0.18 m out at scale 0.25) 120 px along its screen direction.
+    before = app.loop.goal.p.copy()
+    axis = app.loop.goal.R[:, 0]
+    start = np.array(on_screen(page, app, before + 0.18 * axis))
+    tip = np.array(on_screen(page, app, before + 0.25 * axis))
+    direction = (tip - start) / np.linalg.norm(tip - start)
+    drag(page, tuple(start), tuple(120.0 * direction), None, hold_ms=300)
+    wait_until(lambda: np.linalg.norm(app.loop.goal.p - before) > 0.03, timeout=30,
+               what=lambda: f"the goal to move (it is {app.loop.goal.p}, was {before})")  # fmt: skip
+    moved = app.loop.goal.p - before
+    assert abs(moved @ axis) > 0.9 * np.linalg.norm(moved)  # along the dragged arrow
+    wait_until(lambda: np.allclose(app.loop.latest.goal.p, app.loop.goal.p), what="the Panda to track the new goal")
+    target = os.environ.get("PASSIVITY_CBF_PANDA_SCREENSHOT")
+    if target:
+        Image.open(io.BytesIO(page.screenshot(timeout=30_000))).quantize(192).save(target, optimize=True)
