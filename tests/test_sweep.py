@@ -174,9 +174,11 @@ def test_resume_after_sigkill_and_stop_on_ctrl_c(tmp_path: Path) -> None:
         f.write('{"key": "torn')
 
     proc = start_and_wait_for(n_killed + 1)
+    workers = children(proc.pid)
     proc.send_signal(signal.SIGINT)  # Ctrl-C: stop, keep what finished, still write the outputs
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
+    assert workers and all_gone(workers)  # they stopped with it
     assert "stopping" in stderr and (out / "report.md").exists() and (out / "runs.parquet").exists()
     n_stopped = len(rows_of(out))
     assert n_killed < n_stopped
@@ -187,6 +189,47 @@ def test_resume_after_sigkill_and_stop_on_ctrl_c(tmp_path: Path) -> None:
     rows = rows_of(out)
     assert sorted(r["key"] for r in rows) == sorted(keys)  # every key exactly once
     assert pq.read_table(out / "runs.parquet").num_rows == len(keys)
+
+
+def children(pid: int) -> list[int]:
+    """The processes `pid` started (Linux: /proc/PID/task/*/children)."""
+    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir() for c in (task / "children").read_text().split()]
+
+
+def all_gone(pids: list[int], within_s: float = 10.0) -> bool:
+    """Whether every process in `pids` has exited (a zombie that init has yet to reap counts as gone) within
+    `within_s` (multiprocessing's resource tracker leaves once its pipe closes)."""
+    def alive(pid: int) -> bool:
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+        except (FileNotFoundError, ProcessLookupError):
+            return False
+
+    deadline = time.monotonic() + within_s
+    while any(alive(pid) for pid in pids):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
+    return True
+
+
+def test_sigterm_stops_the_sweep_and_its_workers(tmp_path: Path) -> None:
+    """SIGTERM (a job scheduler, `kill`) stops a sweep as Ctrl-C does: its workers end with it (they were left
+    running, orphaned, before), the finished runs are kept and the exit code says which signal (143)."""
+    out = tmp_path / "study"
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "sweep", "--out", str(out), "--goals", "random:6",
+                             "--controllers", "proposed", "--duration", "1", "--workers", "2", "--quiet"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not ((out / "runs.jsonl").exists() and (out / "runs.jsonl").read_text().count("\n") >= 1):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    workers = children(proc.pid)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    assert len(workers) >= 2 and all_gone(workers)
+    assert len(rows_of(out)) >= 1 and (out / "report.md").exists()
 
 
 def test_worker_that_dies_is_retried_once_then_recorded_and_retry_errors_reruns_it(tmp_path: Path) -> None:

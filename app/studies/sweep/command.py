@@ -229,18 +229,18 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     todo = [t for t in tasks if t.key not in done]
     print(f"sweep: {len(tasks)} runs, {len(tasks) - len(todo)} already in {store.path}, {len(todo)} to go",
           file=sys.stderr)  # fmt: skip
-    stopping = False
+    stopping = 0  # the signal that asked to stop (Ctrl-C's SIGINT, or SIGTERM: the workers stop with the sweep)
 
-    def on_sigint(signum, frame) -> None:
+    def on_stop(signum, frame) -> None:
         nonlocal stopping
         if not stopping:
             print("\nsweep: stopping (finished runs are kept; run the same command to resume)", file=sys.stderr)
-        stopping = True
+        stopping = stopping or signum
 
     backend = make_backend(args, list(dict.fromkeys(t.spec.controller for t in todo))) if todo else None
     log_invocation(store.directory, sys.argv[1:] if argv is None else argv, len(tasks), len(todo),
                    backend.name if backend else None)  # fmt: skip
-    previous = signal.signal(signal.SIGINT, on_sigint)
+    previous = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     finished = True
     progress = Progress(len(tasks), len(tasks) - len(todo), quiet=args.quiet)
     if backend is not None:
@@ -253,18 +253,20 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str] | None = None) -> int:
                 rows.append(row)
                 progress.add(row)
 
-            finished = backend.run(todo, on_row, stop=lambda: stopping) and not stopping
+            finished = backend.run(todo, on_row, stop=lambda: bool(stopping)) and not stopping
             progress.end = time.perf_counter()
         finally:
             backend.close()
             store.close()
             progress.close()
-            signal.signal(signal.SIGINT, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     else:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     text = write_outputs(store, rows, args.worst)
     print(text)
     print(f"sweep: {progress.new} runs in {progress.elapsed():.1f} s ({progress.rate():.2f} runs/s"
           f" on {backend.name if backend else 'nothing'}); results in {store.directory}",
           file=sys.stderr)  # fmt: skip
-    return 0 if finished else 130
+    return 0 if finished else 128 + (stopping or signal.SIGINT)
