@@ -265,7 +265,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     ensure_compiled(quiet=args.quiet)
     result = run_compare(spec, record=out / "paper.rrd", on_progress=_compare_progress(args.quiet, spec.duration))
     table = paper_table(result.summaries)
-    heading = f"The paper's experiment: `paper` scenario, {spec.duration:g} s at {spec.control_rate:g} Hz, ε = {spec.epsilon:g}"
+    arm = "" if spec.robot == DEFAULT_ROBOT else f" on {spec.robot}"
+    heading = (f"The paper's experiment{arm}: `paper` scenario, {spec.duration:g} s at {spec.control_rate:g} Hz, "
+               f"ε = {spec.epsilon:g}")  # fmt: skip
     (out / "table.md").write_text(f"{heading}\n\n{table}\n")
     (out / "summary.json").write_text(json.dumps(result.summaries, indent=2) + "\n")
     figures = write_paper_figures(result, out, title=heading.replace("`", ""))
