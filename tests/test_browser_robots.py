@@ -2,7 +2,7 @@
 (every arm becomes the Panda, drawn on the page) and its goal gizmo drags with the mouse, moving the goal the
 Panda tracks.
 
-Set PASSIVITY_CBF_PANDA_SCREENSHOT=path.png to keep the page's screenshot (the README's picture)."""
+Set PASSIVITY_CBF_PANDA_SCREENSHOT=path.png to keep the page's screenshot on the Panda (the README's picture)."""
 
 from __future__ import annotations
 
@@ -68,6 +68,11 @@ def test_the_page_switches_to_the_panda_and_drags_its_goal(served, page) -> None
     wait_until(lambda: counts.append(arm_pixels(screenshot(page))) or counts[-1] > 800, timeout=60,
                what=lambda: f"the Panda on screen (arm pixel counts {counts})")  # fmt: skip
     wait_until(lambda: app.loop.latest.t > 2.0, timeout=60, what="the Panda to settle on its goal")
+    target = os.environ.get("PASSIVITY_CBF_PANDA_SCREENSHOT")
+    if target:
+        page.evaluate("() => document.querySelectorAll('.mantine-ScrollArea-viewport').forEach(v => v.scrollTop = 0)")
+        page.wait_for_timeout(1000)
+        Image.open(io.BytesIO(page.screenshot(timeout=30_000))).quantize(192).save(target, optimize=True)
 
     # Drag the gizmo's x arrow (its local x axis, 0.18 m out at scale 0.25) 120 px along its screen direction.
     before = app.loop.goal.p.copy()
@@ -81,6 +86,3 @@ def test_the_page_switches_to_the_panda_and_drags_its_goal(served, page) -> None
     moved = app.loop.goal.p - before
     assert abs(moved @ axis) > 0.9 * np.linalg.norm(moved)  # along the dragged arrow
     wait_until(lambda: np.allclose(app.loop.latest.goal.p, app.loop.goal.p), what="the Panda to track the new goal")
-    target = os.environ.get("PASSIVITY_CBF_PANDA_SCREENSHOT")
-    if target:
-        Image.open(io.BytesIO(page.screenshot(timeout=30_000))).quantize(192).save(target, optimize=True)

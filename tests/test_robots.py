@@ -139,3 +139,27 @@ def test_a_two_link_arm_loads_and_bad_names_are_one_line(tmp_path: Path) -> None
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--robot" in r.stderr and "gen3, panda" in r.stderr
     r = cli("run", "--robot", "panda", "--torque-limits", "gen3", "--duration", "0.01")
     assert r.returncode == 2 and "another robot's motors" in r.stderr
+
+
+@pytest.mark.slow
+def test_the_panda_leaves_a_singular_start() -> None:
+    """From the lowest-μ posture of a seeded search (μ ~ 1e-4, ∇μ too small to climb), `proposed` leaves on the
+    recovery posture law and, once μ ≥ ε, holds it with V̇ ≤ 0 on every step the QP decides."""
+    from dataclasses import replace
+
+    from app.studies import experiment
+    from app.world.robots import get_scenario
+    from app.world.session import Session
+
+    robot = load_robot("panda")
+    model = RobotModel.from_mjcf(robot.mjcf, robot.tool_site)
+    low, high = model.model.lowerPositionLimit + 0.06, model.model.upperPositionLimit - 0.06
+    postures = np.random.default_rng(5).uniform(low, high, size=(5000, 7))
+    q0 = min(postures, key=lambda q: model.terms(q, np.zeros(7)).mu)
+    ticks = []
+    s = experiment.run(Session(replace(get_scenario("reachable", "panda"), q0=q0), controller_name="proposed"), 2.0,
+                       on_tick=lambda t: ticks.append((t.command.mu, t.command.Vdot, t.command.relaxed)))  # fmt: skip
+    assert not s["diverged"] and s["qp_failures"] == 0 and s["min_mu"] < 1e-3 and s["relaxed_steps"] > 0
+    first_safe = next(k for k, (mu, _, _) in enumerate(ticks) if mu >= s["epsilon"])
+    assert first_safe < 1500 and min(mu for mu, _, _ in ticks[first_safe:]) >= 0.98 * s["epsilon"]  # 1.5 s, as the Gen3
+    assert all(vdot <= 1e-6 for _, vdot, relaxed in ticks if not relaxed)

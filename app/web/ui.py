@@ -297,6 +297,7 @@ class ControlPanel:
             self._show_compare(True)
         goal = self.loop.goal
         self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
+        self._history.clear()  # the plot starts over with the new arm
         self.interaction.set_robot(session.description)
         if self.robot_choice.value != name:
             self.robot_choice.value = name
