@@ -14,43 +14,15 @@ import pytest
 from PIL import Image
 
 from app.world.robots import load_robot
-from tests.test_browser import ARGS, CHROMIUM, TIMEOUT_MS, arm_pixels, pick, screenshot
-from tests.test_browser_drag import dismiss_toasts, drag, on_screen
-from tests.webapp_helpers import start_app, wait_until
+from tests.test_browser import CHROMIUM, arm_pixels, pick, screenshot
+from tests.test_browser_drag import drag, on_screen
+from tests.test_browser_drag import page, served  # noqa: F401 - the same fixtures, this module's own instances
+from tests.webapp_helpers import wait_until
 
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (scripts/setup.sh)"),
 ]
-
-
-@pytest.fixture(scope="module")
-def served(tmp_path_factory):
-    app = start_app(tmp_path_factory.mktemp("recordings"), scenario="reachable")
-    yield app
-    app.stop()
-
-
-@pytest.fixture(scope="module")
-def page(tmp_path_factory, served):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("profile")), executable_path=str(CHROMIUM), args=ARGS, headless=True,
-            viewport={"width": 1200, "height": 720},
-        )  # fmt: skip
-        context.set_default_timeout(TIMEOUT_MS)
-        page = context.new_page()
-        page.goto(served.url)
-        page.get_by_text("Connected").first.wait_for(timeout=60_000)
-        wait_until(lambda: served.server.get_clients(), timeout=60, what="the tab to register")
-        for _ in range(50):
-            if dismiss_toasts(page):
-                break
-            page.wait_for_timeout(200)
-        yield page
-        context.close()
 
 
 def test_the_page_switches_to_the_panda_and_drags_its_goal(served, page) -> None:
