@@ -311,3 +311,19 @@ def test_grid_and_file_goals(tmp_path: Path) -> None:
     path.write_text("0.3 0.4 0.35 3.1 0\n")
     with pytest.raises(GoalsError, match=":1:"):
         file_goals(path)
+
+
+def test_a_sweep_over_two_robots_gives_both_the_same_goals_and_disturbances() -> None:
+    """`--robot gen3 panda`: each goal and push for both arms alike (the direction does not depend on the robot),
+    each task's spec and axes naming its robot; a robot's own motor limits on another robot are refused."""
+    args = ["sweep", "--out", "x", "--goals", "random:3", "--controllers", "proposed", "--push", "30", "--seed", "4",
+            "--robot", "gen3", "panda", "--duration", "1"]  # fmt: skip
+    tasks = tasks_from_args(build_parser().parse_args(args))
+    assert len(tasks) == 6 and [t.axes["robot"] for t in tasks[:2]] == ["gen3", "panda"]
+    for gen3, panda in zip(tasks[::2], tasks[1::2]):
+        assert gen3.spec.robot == "gen3" and panda.spec.robot == "panda"
+        assert gen3.spec.pushes == panda.spec.pushes and gen3.spec.goal_position == panda.spec.goal_position
+    assert tasks_from_args(build_parser().parse_args(["sweep", "--out", "x", "--robot", "panda", "--torque-limits",
+                                                      "panda", "--goals", "random:1"]))[0].spec.torque_limits == "panda"
+    result = cli("sweep", "--out", "x", "--robot", "gen3", "panda", "--torque-limits", "panda", "--goals", "random:1")
+    assert result.returncode == 2 and "--torque-limits" in result.stderr and "motors" in result.stderr

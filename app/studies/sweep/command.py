@@ -102,8 +102,8 @@ def tasks_from_args(args: argparse.Namespace) -> list[Task]:
     axes = {name: list(dict.fromkeys(getattr(args, "controllers" if name == "controller" else name)))
             for name in AXES}  # fmt: skip
     try:
-        base = RunSpec(scenario=args.scenario, duration=args.duration, torque_limits=args.torque_limits,
-                       qp_torque_limits=args.qp_torque_limits)  # fmt: skip
+        base = RunSpec(robot=args.robot[0], scenario=args.scenario, duration=args.duration,
+                       torque_limits=args.torque_limits, qp_torque_limits=args.qp_torque_limits)  # fmt: skip
         return build_tasks(base, goals, axes, args.seed)
     except SpecError as err:
         raise fail(err.option, str(err)) from None
