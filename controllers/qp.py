@@ -175,6 +175,7 @@ class QpSolver:
 
 _IDENTITY = {n: np.eye(n) for n in range(1, 32)}
 PROJECTION_TOL = 1e-10  # `project`'s feasibility tolerance per unit row (whitened units; piqp's eps_abs is 1e-9)
+WHITENED_BOUND_CAP = 1e6  # a unit row's bound, in units of 1 + the unconstrained solution's size, is capped there (`whiten`)
 
 
 def _status_name(status: piqp.Status) -> str:
@@ -196,6 +197,13 @@ def whiten(A, b, G, h, always):  # noqa: ANN001, ANN201
     Gt = forward_solve(L, np.ascontiguousarray(G.T))  # (G L⁻ᵀ)ᵀ = L⁻¹ Gᵀ
     h_out = h.copy()
     violated = np.zeros(m, dtype=np.bool_)
+    # A unit row whose bound lies this far out binds only at a decision of that size (torques of ~1e6 times the
+    # nominal): the bound is capped there. A joint-speed row of a joint at rest (v_i ~ 1e-17 by symmetry, as on
+    # the Panda's paper goal) whitens to a bound of ~1e18, and piqp then stalled at max_iter on such problems.
+    cap = 0.0
+    for i in range(n):
+        cap = max(cap, abs(c[i, 0]))
+    cap = WHITENED_BOUND_CAP * (1.0 + cap)
     for j in range(m):
         g = 0.0
         for i in range(n):
@@ -209,6 +217,7 @@ def whiten(A, b, G, h, always):  # noqa: ANN001, ANN201
             for i in range(n):
                 Gt[i, j] *= inv
             h_out[j] *= inv
+        h_out[j] = min(h_out[j], cap)
     finite = ok and np.isfinite(Gt).all() and np.isfinite(h_out).all() and np.isfinite(c).all()
     return Whitened(L, x0, violated, violated | always, Gt.T, h_out, c[:, 0], finite)
 

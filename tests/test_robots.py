@@ -163,3 +163,20 @@ def test_the_panda_leaves_a_singular_start() -> None:
     first_safe = next(k for k, (mu, _, _) in enumerate(ticks) if mu >= s["epsilon"])
     assert first_safe < 1500 and min(mu for mu, _, _ in ticks[first_safe:]) >= 0.98 * s["epsilon"]  # 1.5 s, as the Gen3
     assert all(vdot <= 1e-6 for _, vdot, relaxed in ticks if not relaxed)
+
+
+def test_piqp_solves_the_pandas_qp_where_a_joint_rests() -> None:
+    """On the Panda's paper goal joints 1, 3 and 5 stay at rest by symmetry (v ~ 1e-17): their joint-speed rows
+    whitened to bounds of ~1e18 and piqp reached max_iter on 59 of 60 states; `whiten` caps such bounds."""
+    from app.studies.bench import _floor_problems, collect_states
+    from app.world.robots import get_scenario
+    from app.world.session import Session
+    from controllers import Params
+    from controllers.qp import QpSolver
+
+    states = collect_states(12, robot="panda")
+    for P, c, G, low, high in _floor_problems(Session(get_scenario("paper", "panda")), states, Params()):
+        solver = QpSolver().configured_piqp()
+        solver.setup(P, c, None, None, G, low, high)
+        assert str(solver.solve()).endswith("SOLVED") and solver.result.info.iter < 50
+        assert np.abs(high).max() < 1e7 * (1 + np.abs(c).max())
