@@ -282,8 +282,9 @@ def warn_sampling(session) -> None:
 
     margin = sampling_margin(session.terms(), session.params, session.dt)
     if margin < 1.0:
-        print(f"run: warning: at {session.control_rate:g} Hz the task damping is sampled too slowly at the start state "
-              f"(margin 2/(dt·λmax(Λ⁻¹K_D)) = {margin:.2f} < 1, stable from {session.control_rate / margin:.0f} Hz): "
+        print(f"run: warning: at {session.control_rate:g} Hz eq. 9's damping (task or null-space) is sampled too "
+              f"slowly at the start state (margin 2/(dt·s_max) = {margin:.2f} < 1, stable from "
+              f"{session.control_rate / margin:.0f} Hz): "
               "unconstrained and damped_ls diverge; the QP controllers lower their damping to what the rate holds",
               file=sys.stderr)  # fmt: skip
 
