@@ -395,8 +395,19 @@ def test_the_robot_chooser_switches_every_arm_at_the_next_reset(app) -> None:
     np.testing.assert_allclose(panel.gizmo.position, goal)
     assert panel.robot is panel._views["panda"] and not panel._views["gen3"].ghost.visible
     assert panel.interaction.payload.max == panda.description.max_payload_kg == 3.0
+    assert "(87, 87, 87, 87, 12, 12, 12 N·m" in panel.interaction.limits.hint
+    assert "Franka Panda's largest μ is ≈ 0.13" in panel.sliders["epsilon"].hint
     panel.interaction.limits.value = True
     panel.interaction._on_plant()
     assert app.loop.plant.torque_limits == "panda"
     wait_until(lambda: app.loop.latest is not None and app.loop.latest.t > 0.5, what="the Panda to run")
     assert app.loop.latest.q.shape == (7,) and app.loop.latest.command.controller == "proposed"
+
+
+def test_the_plant_and_epsilon_hints_carry_the_arms_own_figures(app) -> None:
+    """The hints are written from the robot's description and MJCF, not from one arm's figures in the code."""
+    panel, session = app.panel, app.loop.session
+    limits = ", ".join(f"{x:g}" for x in session.sim.plant_config.torque_limits)
+    assert f"({limits} N·m, its MJCF)" in panel.interaction.limits.hint and "39, 39, 39, 39, 9, 9, 9" in limits
+    assert "4 kg" in panel.interaction.payload.hint and "Kinova Gen3" in panel.interaction.payload.hint
+    assert "largest μ is ≈ 0.11" in panel.sliders["epsilon"].hint and "q₀'s μ is 0.039" in panel.sliders["epsilon"].hint

@@ -183,18 +183,15 @@ class InteractionPanel:
             plant = loop.session.sim.plant
             self.payload = gui.add_slider("Payload (kg)", min=0.0, max=self.max_payload_kg, step=0.1,
                                           initial_value=plant.payload_kg,
-                                          hint="point mass at the tool, plant only, applied at the next reset; at most the arm's rated "
-                                               "payload (the Gen3's 4 kg, where 200 of 200 random goals kept every guarantee: "
-                                               "docs/guarantees.md, robustness)")  # fmt: skip
+                                          hint="")  # `set_robot` writes the arm's figures
             self.damping = gui.add_slider("Joint damping", min=0.0, max=2.0, step=0.05, initial_value=plant.joint_damping,
                                           hint="N·m·s/rad on every joint, plant only; at the next reset")  # fmt: skip
             self.friction = gui.add_slider("Joint friction", min=0.0, max=2.0, step=0.05,
                                            initial_value=plant.joint_friction,
                                            hint="dry friction, N·m on every joint, plant only; at the next reset")  # fmt: skip
-            self.limits = gui.add_checkbox("Motor torque limits", initial_value=plant.torque_limits is not None,
-                                           hint="clamp the motors at the arm's torque limits (its MJCF's forcerange: the "
-                                                "Gen3's 39 N·m on joints 1–4, 9 N·m on 5–7); next reset")  # fmt: skip
+            self.limits = gui.add_checkbox("Motor torque limits", initial_value=plant.torque_limits is not None, hint="")
         self._plant_handles = (self.payload, self.damping, self.friction, self.limits)
+        self.set_robot(loop.session.description, loop.session.sim.plant_config.torque_limits)
         self._requested = plant
         for handle in self._plant_handles:
             handle.on_update(lambda _e: self._on_plant())
@@ -231,12 +228,17 @@ class InteractionPanel:
         """`view`'s spring becomes the single arm's (`drag`)."""
         self._drag = self._single[id(view)]
 
-    def set_robot(self, robot: Robot) -> None:
-        """Render thread, after a robot switch: the payload slider's end is the new arm's rated payload."""
+    def set_robot(self, robot: Robot, torque_limits: np.ndarray) -> None:
+        """The arm's own figures on its plant controls (at start and, in the render thread, after a robot switch):
+        the payload slider ends at its rated payload, the hints name its payload and its motors' limits (N·m)."""
         self.max_payload_kg = min(MAX_PAGE_PAYLOAD_KG, robot.max_payload_kg)
         self.payload.max = self.max_payload_kg
         if float(self.payload.value) > self.max_payload_kg:
             self.payload.value = self.max_payload_kg
+        self.payload.hint = (f"point mass at the tool, plant only, applied at the next reset; at most the {robot.title}'s "
+                             f"rated payload, {self.max_payload_kg:g} kg (the studies: docs/guarantees.md, docs/robots.md)")
+        limits = ", ".join(f"{x:g}" for x in torque_limits)
+        self.limits.hint = f"clamp the motors at the {robot.title}'s torque limits ({limits} N·m, its MJCF); next reset"
 
     def add_drag(self, drag: MouseDrag) -> None:
         """Another arm's mouse spring (compare mode): drawn and reported with the others."""

@@ -26,7 +26,7 @@ import viser.uplot as uplot
 from controllers import CONTROLLER_NAMES, Goal, ParamError
 
 from ..world.robots import get_scenario, load_robot, robot_names
-from ..world.session import Tick
+from ..world.session import Session, Tick
 from .compare_ui import OFFSETS, CompareView, compare_status_markdown
 from .interaction_ui import InteractionPanel
 from .live_loop import LiveLoop, LoopStats, Notice
@@ -70,9 +70,7 @@ class SliderSpec:
 
 SLIDERS = (
     SliderSpec("epsilon", "epsilon", 0.005, 0.06, 0.001,
-               hint="manipulability bound: the CBF keeps μ ≥ ε (the Gen3's largest μ is ≈ 0.11: above 0.06 the safe "
-                    "set shrinks to a few postures around it; q₀'s μ is 0.039, so above that the arm first climbs "
-                    "into the safe set)"),  # fmt: skip
+               hint="manipulability bound: the CBF keeps μ ≥ ε (the arm's figures: `epsilon_hint`)"),
     SliderSpec("w1 (log₁₀)", "w1", -2.0, 0.0, 0.1, log=True,
                hint="weight of ‖u_r − u_nom‖² (proposed); at most 1, so that with w2 ≥ 10 the reference stays cheaper "
                     "than the arm: where it was dearer the V̇ row was met with the arm's acceleration, alternating from "
@@ -85,6 +83,15 @@ SLIDERS = (
     SliderSpec("kd_ref", "kd_ref", 0.5, 20.0, 0.5,
                hint="reference PD damping K_D^ref, 1/s; lightly damped settings oscillate, within the speed limits"),
 )
+
+
+def epsilon_hint(session: Session) -> str:
+    """The ε slider's hint with the arm's own figures: its largest μ (robot.toml) and q₀'s."""
+    robot = session.description
+    mu0 = session.robot.terms(robot.q0, np.zeros(len(robot.q0))).mu
+    return (f"manipulability bound: the CBF keeps μ ≥ ε (the {robot.title}'s largest μ is ≈ {robot.largest_mu:.2g}: "
+            f"near it the safe set shrinks to a few postures; q₀'s μ is {mu0:.3f}, so above that the arm first climbs "
+            "into the safe set)")
 
 
 def clamp_goal(position: np.ndarray, wxyz: np.ndarray,
@@ -234,6 +241,7 @@ class ControlPanel:
                                         initial_value=spec.to_shown(getattr(self.loop.params, spec.field)))  # fmt: skip
                 handle.on_update(lambda _e, spec=spec: self._on_param(spec))
                 self.sliders[spec.field] = handle
+            self.sliders["epsilon"].hint = epsilon_hint(self.loop.session)
         with gui.add_folder("Goal and arm"):
             robots = tuple(dict.fromkeys((*robot_names(), self.loop.robot)))
             self.robot_choice = gui.add_dropdown("Robot", robots, initial_value=self.loop.robot,
@@ -298,7 +306,8 @@ class ControlPanel:
         goal = self.loop.goal
         self.gizmo.position, self.gizmo.wxyz = goal.p, quat_from_matrix(goal.R)
         self._history.clear()  # the plot starts over with the new arm
-        self.interaction.set_robot(session.description)
+        self.interaction.set_robot(session.description, session.sim.plant_config.torque_limits)
+        self.sliders["epsilon"].hint = epsilon_hint(session)
         if self.robot_choice.value != name:
             self.robot_choice.value = name
         self.header.content = self._header()  # last: the page names the new robot once all of it is drawn
