@@ -46,7 +46,7 @@ class TermsLayout:
             ("nle", float, n), ("J", float, (6, n)), ("Jdot", float, (6, n)), ("Jdot_v", float, 6),
             ("R", float, (3, 3)), ("p", float, 3), ("xi", float, 6), ("J_mu", float, n), ("Jdot_mu", float, n),
             ("Minv", float, (n, n)), ("Lambda", float, (6, 6)), ("Lambda_inv", float, (6, 6)), ("Jbar", float, (n, 6)),
-            ("Q", float, (6, n)),
+            ("Q", float, (6, n)), ("N_Minv", float, (n, n)),
         ])  # fmt: skip
         self.size = self.dtype.itemsize // 8
         self.slices = {name: (offset // 8, offset // 8 + max(1, math.prod(sub.shape)), sub.shape)
@@ -114,6 +114,7 @@ class Terms:
     Lambda_inv = _Field()  # (6, 6) J M⁻¹ Jᵀ
     Jbar = _Field()  # (nv, 6) dynamically consistent inverse M⁻¹ Jᵀ Λ
     Q = _Field()  # (6, nv) J M⁻¹ C − J̇
+    N_Minv = _Field()  # (nv, nv) N_a M⁻¹ = M⁻¹ − J̄ J M⁻¹ (symmetric): the self-motion's acceleration per unit torque
     singular = _Flag()  # J M⁻¹ Jᵀ is numerically singular (pivot ≤ SINGULAR_RCOND of its scale): Λ, J̄, Q from its
     # rank-aware pseudo-inverse
     kinetic_energy = _Scalar()  # ½ vᵀ M v, J: all of the arm's motion, task and null space
@@ -353,6 +354,8 @@ def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancesto
     t.singular = 1.0 if singular else 0.0
     t.Lambda[:, :] = Lambda
     t.Jbar[:, :] = mat_mat(Minv_JT, Lambda)
+    N_Minv = Minv - a_bt(t.Jbar, Minv_JT)  # J M⁻¹ = (M⁻¹ Jᵀ)ᵀ
+    t.N_Minv[:, :] = 0.5 * (N_Minv + N_Minv.T)
     t.Q[:, :] = mat_mat(J, mat_mat(Minv, t.C)) - Jdot
     mu, J_mu, mu_dot, Jdot_mu = _manipulability(J, Jdot, H, H_dot, v)
     t.mu = mu

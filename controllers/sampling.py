@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import kernel
-from .linalg import cholesky, mat_mat
+from .linalg import cholesky
 from .params import Params
 from .robot import Terms
 
@@ -49,17 +49,9 @@ def _rates_matrix(packed, layout, kd_lin, kd_ang):  # noqa: ANN001, ANN201
 
 
 @kernel
-def null_projected_inverse(packed, layout):  # noqa: ANN001, ANN201
-    """P = N_a M⁻¹ = M⁻¹ − J̄ J M⁻¹, symmetrised: the self-motion's acceleration per unit joint torque."""
-    t = packed.view(layout)[0]
-    P = t.Minv - mat_mat(t.Jbar, mat_mat(t.J, t.Minv))
-    return 0.5 * (P + P.T)
-
-
-@kernel
 def _max_rate(packed, layout, kd_lin, kd_ang, d_null):  # noqa: ANN001, ANN201
     task = largest_eigenvalue(_rates_matrix(packed, layout, kd_lin, kd_ang)[0])
-    P = null_projected_inverse(packed, layout)
+    P = packed.view(layout)[0].N_Minv  # P = N_a M⁻¹, from the terms kernel
     trace = 0.0
     for i in range(P.shape[0]):
         trace += P[i, i]

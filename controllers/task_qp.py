@@ -92,7 +92,7 @@ from .passivity import passivity_row, task_error, task_error_kernel
 from .qp import QpSolver, whiten
 from .reference import Goal, ReferenceState, nominal_input
 from .robot import Terms
-from .sampling import null_projected_inverse, sampled_damping, sampled_null_damping
+from .sampling import sampled_damping, sampled_null_damping
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
 _GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
@@ -209,7 +209,7 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     # Objective rows: √w₂ Lᵀ (q̈ − J̄ u_r + c) (nv) with L Lᵀ = M + I_a, and √w₁ (u_r − u_nom) (6, proposed), where
     # q̈₉(u_r) = J̄ u_r − c is eq. 9's acceleration: c = M⁻¹ Jᵀ r0 + N_a M⁻¹ C v + D' v, D' = N_a M⁻¹ D_null
     # unless a self-motion mode is too fast for the rate (sampling.py).
-    P = null_projected_inverse(packed, layout)
+    P = t.N_Minv
     c = mat_vec(a_bt(t.Minv, t.J), r0) + mat_vec(P, mat_vec(t.C, t.v)) + mat_vec(sampled_null_damping(P, d_null, dt), t.v)
     H = t.M.copy()
     for i in range(nv):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers import Params, RobotModel
-from controllers.sampling import null_projected_inverse, sampled_null_damping, sampling_margin
+from controllers.sampling import sampled_null_damping, sampling_margin
 
 # The wrist held straight (q₆ ≈ 0: joints 5 and 7 coaxial), where a 150 N drag sent the arm to 646 rad/s at
 # 500 Hz, and a bent-wrist posture near q₀.
@@ -21,10 +21,10 @@ def null_space_inverse(robot: RobotModel, q: np.ndarray) -> np.ndarray:
     return np.outer(n, n) / (n @ t.M @ n)
 
 
-def test_the_null_projected_inverse_is_the_self_motions_compliance(robot: RobotModel) -> None:
+def test_the_terms_null_projected_inverse_is_the_self_motions_compliance(robot: RobotModel) -> None:
     for q in (STRAIGHT, BENT):
         t = robot.terms(q, np.zeros(7))
-        P = null_projected_inverse(t.packed, t.layout.dtype)
+        P = t.N_Minv
         assert np.allclose(P, null_space_inverse(robot, q), rtol=1e-8, atol=1e-10 * np.abs(P).max())
 
 
@@ -35,7 +35,7 @@ def test_a_self_motion_too_fast_for_the_rate_is_lowered_to_dead_beat(robot: Robo
     assert rate > 2.0 * 500.0  # faster than explicit Euler can damp at 500 Hz: eq. 9 itself is unstable here
     dt = 1.0 / 500.0
     t = robot.terms(STRAIGHT, np.zeros(7))
-    D = sampled_null_damping(null_projected_inverse(t.packed, t.layout.dtype), d, dt)
+    D = sampled_null_damping(t.N_Minv, d, dt)
     n = np.linalg.svd(t.J)[2][-1]
     assert np.allclose(D, np.outer(n, n) / dt, atol=1e-6 / dt)  # the one mode, at rate 1/dt
     slow = 1.0 / (2.0 * rate)  # a period short enough for the mode
