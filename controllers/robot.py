@@ -14,6 +14,7 @@ twists ξ = J v are world-aligned and taken at the tool point.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -40,17 +41,23 @@ class TermsLayout:
     """
 
     def __init__(self, nv: int) -> None:
-        n = nv
-        self.dtype = np.dtype([(name, float) for name in _SCALARS] + [
-            ("q", float, n), ("v", float, n), ("M", float, (n, n)), ("C", float, (n, n)), ("g", float, n),
-            ("nle", float, n), ("J", float, (6, n)), ("Jdot", float, (6, n)), ("Jdot_v", float, 6),
-            ("R", float, (3, 3)), ("p", float, 3), ("xi", float, 6), ("J_mu", float, n), ("Jdot_mu", float, n),
-            ("Minv", float, (n, n)), ("Lambda", float, (6, 6)), ("Lambda_inv", float, (6, 6)), ("Jbar", float, (n, 6)),
-            ("Q", float, (6, n)), ("N_Minv", float, (n, n)),
-        ])  # fmt: skip
+        self.dtype = _record_dtype(nv)
         self.size = self.dtype.itemsize // 8
         self.slices = {name: (offset // 8, offset // 8 + max(1, math.prod(sub.shape)), sub.shape)
                        for name, (sub, offset) in self.dtype.fields.items()}  # fmt: skip
+
+
+@functools.cache
+def _record_dtype(n: int) -> np.dtype:
+    """`TermsLayout.dtype` for n joints, one object per n: numba's dispatcher looks a dtype argument up by
+    equality, and a second, equal dtype object costs a field-by-field comparison (~0.5 µs) on every call."""
+    return np.dtype([(name, float) for name in _SCALARS] + [
+        ("q", float, n), ("v", float, n), ("M", float, (n, n)), ("C", float, (n, n)), ("g", float, n),
+        ("nle", float, n), ("J", float, (6, n)), ("Jdot", float, (6, n)), ("Jdot_v", float, 6),
+        ("R", float, (3, 3)), ("p", float, 3), ("xi", float, 6), ("J_mu", float, n), ("Jdot_mu", float, n),
+        ("Minv", float, (n, n)), ("Lambda", float, (6, 6)), ("Lambda_inv", float, (6, 6)), ("Jbar", float, (n, 6)),
+        ("Q", float, (6, n)), ("N_Minv", float, (n, n)),
+    ])  # fmt: skip
 
 
 class _Field:
