@@ -39,8 +39,9 @@ class Command(NamedTuple):
     h: float  # barrier value μ − ε
     cbf_active: bool  # the ECBF row binds at the solution
     passivity_active: bool  # the V̇ ≤ 0 row binds at the solution
-    build_time_s: float  # from the step's start to the QP solve: task error, barrier row, QP data (0 without QP)
-    solve_time_s: float  # QP input check + piqp setup + solve (0 for closed-form laws)
+    build_time_s: float  # from the step's start to the QP solve: task error, rows, QP data (0 without QP); where the
+    # compiled projection decides the step, build and projection are one call, counted here
+    solve_time_s: float  # QP input check + piqp setup + solve (0 for closed-form laws and where the projection decided)
     relaxed: bool = False  # a barrier was relaxed on this step (capped demand, dropped rows or the recovery law)
     joints_active: bool = False  # a joint-range ECBF row binds at the solution
     speed_active: bool = False  # a joint-speed CBF row binds at the solution

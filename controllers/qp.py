@@ -113,7 +113,7 @@ class QpSolver:
         start = time.perf_counter()
         if not w.finite:
             return self.solve_stacked(_IDENTITY[w.c.shape[0]], w.c, w.G, w.h, finite=False)._replace(started_at=start)
-        ok, x, duals = _projected(w.L, w.x0, w.violated, w.G, w.h, w.c, PROJECTION_TOL)
+        ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, PROJECTION_TOL)
         if ok:
             return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
         n = w.c.shape[0]
@@ -278,7 +278,7 @@ def _finish(L, G, h, working, y, z):  # noqa: ANN001, ANN201
 
 
 @kernel
-def _projected(L, x0, violated, G, h, c, tol):  # noqa: ANN001, ANN201
+def projected(L, x0, violated, G, h, c, tol):  # noqa: ANN001, ANN201
     """`solve_least_squares`' compiled part in one call: x₀ with zero multipliers when it violates no row, else
     `project`'s answer unwhitened; ok False where `project` cannot certify it (then piqp)."""
     m, n = G.shape

@@ -78,6 +78,7 @@ rates where eq. 9 diverges (the paper ran at ~300 Hz; eq. 9 needs ≳ 400 Hz at 
 
 from __future__ import annotations
 
+import time
 from typing import ClassVar
 
 import numpy as np
@@ -89,7 +90,7 @@ from .jit import kernel
 from .linalg import a_bt, cholesky, dot, mat_mat, mat_vec
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
-from .qp import QpSolver, whiten
+from .qp import PROJECTION_TOL, QpSolution, QpSolver, projected, whiten
 from .reference import Goal, ReferenceState, nominal_input
 from .robot import Terms
 from .sampling import sampled_damping, sampled_null_damping
@@ -105,7 +106,8 @@ PENALTY_SPEED, PENALTY_REF, PENALTY_VDOT, PENALTY_MU, PENALTY_RANGE = 1e8, 3e7, 
 
 
 class TaskQP(Controller):
-    """Shared step of `StandardQP` and `Proposed`: two compiled calls around the solve (and its soft fallback)."""
+    """Shared step of `StandardQP` and `Proposed`: one compiled call (`_decide`) on the common tick; where it
+    leaves the tick to Python, two compiled calls around piqp's solve (and its soft fallback)."""
 
     reference_input: ClassVar[bool]  # u_r is a decision variable (proposed) or fixed to u_nom (standard)
 
@@ -126,11 +128,21 @@ class TaskQP(Controller):
         self._params: Params | None = None
         self._gains = np.empty(len(_GAINS))
         self._cap = np.empty(nv)  # barrier_torque_share × actuator_limits, set with the gains
+        # Rows at most (the ECBF, both ends of every range, the speeds, the torque box, the reference's speeds,
+        # V̇ ≤ 0): `_decide` writes their multipliers after q̈, u_r and τ in one buffer.
+        self._max_rows = 1 + 2 * nv + nv + 2 * nv + 2 + 1
         self.reset()
 
     def reset(self) -> None:
         """Forget the arm's history: the recovery law's state."""
         self.recovering = False  # on the recovery posture law (see `recovery_step`), until μ ≥ ε
+
+    def _gains_for(self, params: Params) -> np.ndarray:
+        """The parameters named in `_GAINS` as one array, rebuilt only when the parameters change."""
+        if params is not self._params:
+            self._params, self._gains = params, np.array([getattr(params, name) for name in _GAINS])
+            self._cap = params.barrier_torque_share * self.actuator_limits
+        return self._gains
 
     def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                 tau_ext: np.ndarray) -> tuple:  # fmt: skip
@@ -138,16 +150,35 @@ class TaskQP(Controller):
         ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the row layout (index of the V̇
         row or −1, end of the joint-range rows), whether any barrier demand was capped, and whether the
         manipulability barrier is degenerate."""
-        if params is not self._params:  # the gains as one array, rebuilt only when the parameters change
-            self._params, self._gains = params, np.array([getattr(params, name) for name in _GAINS])
-            self._cap = params.barrier_torque_share * self.actuator_limits
+        return _problem(*self._problem_args(terms, reference, u_nom, params, tau_ext))
+
+    def _problem_args(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                      tau_ext: np.ndarray) -> tuple:  # fmt: skip
         r = reference
-        return _problem(terms.packed, terms.layout.dtype, r.R, r.p, r.xi, u_nom, self._gains, self.lower,
-                        self.upper, self.control_period, self.reference_input, tau_ext, self._cap,
-                        self.actuator_limits, self.torque_rows)  # fmt: skip
+        return (terms.packed, terms.layout.dtype, r.R, r.p, r.xi, u_nom, self._gains_for(params), self.lower,
+                self.upper, self.control_period, self.reference_input, tau_ext, self._cap, self.actuator_limits,
+                self.torque_rows)  # fmt: skip
 
     def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                  tau_ext: np.ndarray) -> Decision:  # fmt: skip
+        if not self.recovering:  # the common tick: build, projection and unpacking in one compiled call
+            nv = terms.v.shape[0]
+            out = np.empty(2 * nv + 6 + self._max_rows)
+            decided, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m = _decide(
+                *self._problem_args(terms, reference, u_nom, params, tau_ext), PROJECTION_TOL, ACTIVE_MULTIPLIER, out
+            )
+            if decided:
+                n = nv + 6 if self.reference_input else nv
+                # Build and projection were one call: its time counts as the build's, and the solve (piqp's) took none.
+                qp = QpSolution(out[:n], "solved", True, 0.0, out[2 * nv + 6 : 2 * nv + 6 + m], time.perf_counter())
+                return Decision(out[nv + 6 : 2 * nv + 6], out[:nv], out[nv : nv + 6], qp, V, Vdot, tau_finite, cbf,
+                                passive, capped, joints, speeds)  # fmt: skip
+        return self._control_slow(terms, reference, u_nom, params, tau_ext)
+
+    def _control_slow(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                      tau_ext: np.ndarray) -> Decision:  # fmt: skip
+        """The tick `_decide` leaves to Python: a degenerate barrier (the recovery law), a problem the projection
+        declines (piqp, then its soft fallback) or one that is not finite."""
         qp_data, penalties, V, vdot, rows, capped, degenerate = self.problem(terms, reference, u_nom, params, tau_ext)
         # Recover from a degenerate start until μ ≥ ε (handing back earlier, where Λ is still huge along the
         # lost directions, makes eq. 9's forces explode).
@@ -274,6 +305,34 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
         always[m - 1] = True
     rows = (m - 1 if with_vdot else -1, m_q, m_speed)  # the V̇ row's index (or −1), the ends of the range and speed rows
     return whiten(A, b, G, h, always), penalties, V, vdot, rows, capped or capped_q or capped_n, degenerate
+
+
+@kernel
+def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt, reference_input, tau_ext,  # noqa: ANN001, ANN202
+            tau_cap, tau_max, torque_rows, tol, active, out):  # noqa: ANN001, ANN202
+    """The common tick of `TaskQP._control` in one call (each call from Python costs ~1 µs, and each array it
+    returns another ~0.5): `_problem`, the projection (`qp.projected`) and `_unpack`, with q̈, u_r, τ and the rows'
+    multipliers written into `out`. Returns (decided, V, V̇, τ finite, the ECBF, V̇, joint-range and joint-speed rows
+    binding, relaxed, number of rows); decided is False, and nothing is written, where the barrier is degenerate,
+    the data are not finite or the projection cannot certify its answer: Python then takes the step
+    (`TaskQP._control_slow`)."""
+    w, _, V, vdot, rows, capped, degenerate = _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower,
+                                                       upper, dt, reference_input, tau_ext, tau_cap, tau_max,
+                                                       torque_rows)  # fmt: skip
+    m = w.h.shape[0]
+    nv = packed.view(layout)[0].v.shape[0]
+    if degenerate or not w.finite or out.shape[0] < 2 * nv + 6 + m:
+        return False, V, 0.0, False, False, False, False, False, capped, m
+    ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, tol)
+    if not ok:
+        return False, V, 0.0, False, False, False, False, False, capped, m
+    qdd, u_r, tau, Vdot, tau_finite, cbf, passive, joints, speeds = _unpack(x, duals, packed, layout, u_nom, vdot,
+                                                                            rows, active)  # fmt: skip
+    out[:nv] = qdd
+    out[nv : nv + 6] = u_r
+    out[nv + 6 : 2 * nv + 6] = tau
+    out[2 * nv + 6 : 2 * nv + 6 + m] = duals
+    return True, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m
 
 
 @kernel

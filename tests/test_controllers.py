@@ -65,6 +65,38 @@ def test_proposed_keeps_its_rows_where_they_bind(robot: RobotModel, paper_states
         assert row.a @ cmd.qdd - row.b >= -TOL
 
 
+@pytest.mark.parametrize("name", ["standard_qp", "proposed"])
+@pytest.mark.parametrize("torque_rows", [False, True])
+def test_the_one_call_tick_decides_as_the_step_by_step_path(robot: RobotModel, paper_states: list, name: str,
+                                                           torque_rows: bool) -> None:  # fmt: skip
+    """`TaskQP._control`'s compiled tick (`_decide`: build, projection, unpacking in one call) returns exactly what
+    the step-by-step path returns (`_control_slow`: the same kernels one by one, piqp where the projection
+    declines), on states where rows bind, pushed (an external torque estimate) or not, with the motors' box
+    as rows or not; and it decides most of them itself."""
+    from controllers.task_qp import _decide
+
+    model = robot.model
+    limits = np.array([39.0] * 4 + [9.0] * 3)
+    ctrl = make_controller(name, Q0_PAPER, joint_limits=(model.lowerPositionLimit, model.upperPositionLimit),
+                           actuator_limits=limits, torque_rows=torque_rows)  # fmt: skip
+    rng = np.random.default_rng(5)
+    decided = 0
+    for s in paper_states:
+        t = robot.terms(s.q, s.v)
+        u_nom = nominal_input(s.reference, s.goal, PARAMS.kp_ref, PARAMS.kd_ref)
+        tau_ext = t.J.T @ np.r_[rng.normal(0.0, 30.0, 3), np.zeros(3)]  # a push at the tool, as the observer reads it
+        args = ctrl._problem_args(t, s.reference, u_nom, PARAMS, tau_ext)
+        decided += _decide(*args, 1e-10, 1e-8, np.empty(2 * t.v.shape[0] + 6 + ctrl._max_rows))[0]
+        fast, slow = ctrl._control(t, s.reference, u_nom, PARAMS, tau_ext), ctrl._control_slow(t, s.reference, u_nom,
+                                                                                               PARAMS, tau_ext)
+        for field in ("tau", "qdd", "u_r"):
+            np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field))
+        np.testing.assert_array_equal(fast.qp.x, slow.qp.x)
+        np.testing.assert_array_equal(fast.qp.duals, slow.qp.duals)
+        assert fast[4:] == slow[4:]  # V, V̇ and every flag
+    assert decided >= 0.8 * len(paper_states)
+
+
 @pytest.mark.parametrize("q, v", NONSINGULAR)
 def test_proposed_satisfies_passivity_and_barrier(robot: RobotModel, q: np.ndarray, v: np.ndarray) -> None:
     rng = np.random.default_rng(int(abs(q[0]) * 1e6))
