@@ -52,9 +52,26 @@ class Drag:
                 "hold_s": self.hold}  # fmt: skip
 
 
+_SOLVED = ("solved", "none")  # qp_status values that are not a QP failure
+CHUNK = 1000  # ticks whose figures `RunStats` folds at once
+
+
+def _fmax(current: float, values: np.ndarray) -> float:
+    """max(current, values), NaN ignored (as Python's running max(current, x) ignores a NaN x)."""
+    return float(np.fmax(current, np.fmax.reduce(values))) if values.size else current
+
+
+def _fmin(current: float, values: np.ndarray) -> float:
+    return float(np.fmin(current, np.fmin.reduce(values))) if values.size else current
+
+
 @dataclass
 class RunStats:
-    """Streaming statistics of a run, one `add` per tick."""
+    """Streaming statistics of a run, one `add` per tick.
+
+    `add` keeps the tick's figures as one row, and every `CHUNK` ticks the rows are folded into the figures
+    below with numpy (per tick, folding field by field in Python cost ~6 µs, a twentieth of a tick). Read them
+    after `fold()` (`summarize` and `recovery` fold first)."""
 
     steps: int = 0
     min_mu: float = math.inf
@@ -77,47 +94,63 @@ class RunStats:
     max_joint_speed: float = 0.0  # max_i |v_i|, rad/s
     max_kinetic_energy: float = 0.0  # ½ vᵀ M v, J
     max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
-    step_times_s: list[float] = field(default_factory=list)
-    mus: list[float] = field(default_factory=list)  # μ per tick, for the recovery figures
+    step_times_s: list[np.ndarray] = field(default_factory=list)  # per tick, in chunks
+    mus: list[np.ndarray] = field(default_factory=list)  # μ per tick, in chunks, for the recovery figures
+    _rows: list[tuple] = field(default_factory=list)  # the ticks not folded yet
+    _taus: list[np.ndarray] = field(default_factory=list)
 
     def add(self, tick: Tick, epsilon: float) -> None:
-        c = tick.command
+        c, terms = tick.command, tick.terms
+        self._rows.append((c.V, c.mu, epsilon, c.Vdot, c.qp_status not in _SOLVED, c.fallback, c.relaxed,
+                           tick.joint_limit, tick.sampling_margin, tick.saturated, tick.passivity_margin,
+                           tick.supplied_energy, tick.step_time_s, terms.max_speed, terms.kinetic_energy,
+                           tick.external_force_estimate_error))  # fmt: skip
+        self._taus.append(c.tau)
+        if len(self._rows) >= CHUNK:
+            self.fold()
+
+    def fold(self) -> None:
+        """Fold the ticks added since the last fold into the figures."""
+        if not self._rows:
+            return
+        (V, mu, epsilon, Vdot, failed, fallback, relaxed, joint_limit, sampling, saturated, L, S, step_time, speed,
+         kinetic, force_error) = np.array(self._rows, dtype=float).T  # fmt: skip
         if self.steps == 0:
-            self.v_start = c.V
+            self.v_start = float(V[0])
+            increases = V[1:] - V[:-1]
         else:
-            self.max_v_increase = max(self.max_v_increase, c.V - self.v_last)
-        self.v_last = c.V
-        self.steps += 1
-        self.min_mu = min(self.min_mu, c.mu)
-        self.steps_mu_below_eps += c.mu < epsilon - MU_TOLERANCE
-        self.max_vdot = max(self.max_vdot, c.Vdot)
-        self.steps_vdot_positive += c.Vdot > VDOT_TOLERANCE
-        failed = c.qp_status not in ("solved", "none")
-        self.qp_failures += failed
-        self.fallback_steps += c.fallback
-        self.relaxed_steps += c.relaxed
-        if c.tau.dot(c.tau) > self.max_abs_tau**2:  # max |τ_i| ≤ ‖τ‖: the exact max only when it can grow
-            self.max_abs_tau = max(self.max_abs_tau, float(np.abs(c.tau).max()))
-        self.joint_limit_steps += tick.joint_limit
-        self.min_sampling_margin = min(self.min_sampling_margin, tick.sampling_margin)
-        self.saturated_steps += tick.saturated
-        if tick.passivity_margin > self.max_passivity_margin:  # NaN never becomes the maximum
-            self.max_passivity_margin = tick.passivity_margin
-        self.max_abs_supplied_energy = max(self.max_abs_supplied_energy, abs(tick.supplied_energy))
-        self.supplied_energy_last = tick.supplied_energy
-        terms = tick.terms
-        self.max_joint_speed = max(self.max_joint_speed, terms.max_speed)
-        self.max_kinetic_energy = max(self.max_kinetic_energy, terms.kinetic_energy)
-        self.max_force_error = max(self.max_force_error, tick.external_force_estimate_error)
-        self.step_times_s.append(tick.step_time_s)
-        self.mus.append(c.mu)
+            increases = V - np.concatenate(([self.v_last], V[:-1]))
+        self.max_v_increase = _fmax(self.max_v_increase, increases)
+        self.v_last = float(V[-1])
+        self.steps += V.shape[0]
+        self.min_mu = _fmin(self.min_mu, mu)
+        self.steps_mu_below_eps += int(np.count_nonzero(mu < epsilon - MU_TOLERANCE))
+        self.max_vdot = _fmax(self.max_vdot, Vdot)
+        self.steps_vdot_positive += int(np.count_nonzero(Vdot > VDOT_TOLERANCE))
+        self.qp_failures += int(failed.sum())
+        self.fallback_steps += int(fallback.sum())
+        self.relaxed_steps += int(relaxed.sum())
+        self.max_abs_tau = _fmax(self.max_abs_tau, np.abs(np.concatenate(self._taus)))
+        self.joint_limit_steps += int(joint_limit.sum())
+        self.min_sampling_margin = _fmin(self.min_sampling_margin, sampling)
+        self.saturated_steps += int(saturated.sum())
+        self.max_passivity_margin = _fmax(self.max_passivity_margin, L)  # NaN never becomes the maximum
+        self.max_abs_supplied_energy = _fmax(self.max_abs_supplied_energy, np.abs(S))
+        self.supplied_energy_last = float(S[-1])
+        self.max_joint_speed = _fmax(self.max_joint_speed, speed)
+        self.max_kinetic_energy = _fmax(self.max_kinetic_energy, kinetic)
+        self.max_force_error = _fmax(self.max_force_error, force_error)
+        self.step_times_s.append(step_time)
+        self.mus.append(mu)
+        self._rows, self._taus = [], []
 
     def recovery(self, dt: float, epsilon: float, windows: Sequence[tuple[float, float]]) -> dict:
         """μ after disturbances: `mu_settled_after_s`, the earliest time from which μ ≥ MU_RECOVERED ε on every
         later step (the run's end if the last step is below); `mu_recovery_s`, how long after the last
         disturbance ended that was (0 without one; a payload is a disturbance from t = 0 that never ends, so
         its window ends at 0); `min_mu_disturbed`, the least μ while a push or drag acted (None without)."""
-        mu = np.asarray(self.mus)
+        self.fold()
+        mu = np.concatenate(self.mus) if self.mus else np.zeros(0)
         below = np.flatnonzero(mu < MU_RECOVERED * epsilon)
         settled = 0.0 if below.size == 0 else (below[-1] + 1) * dt
         last_end = max((end for _, end in windows), default=None)
@@ -137,7 +170,8 @@ class RunStats:
 def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall_s: float,
               divergence: str | None = None) -> dict:  # fmt: skip
     """The run summary: every DESIGN §7 field, JSON-safe (non-finite numbers become null)."""
-    us = np.asarray(stats.step_times_s) * 1e6 if stats.step_times_s else np.full(1, np.nan)
+    stats.fold()
+    us = np.concatenate(stats.step_times_s) * 1e6 if stats.step_times_s else np.full(1, np.nan)
     tool_p = session.robot.tool_pose(session.sim.state()[0]).translation
     summary = {
         "robot": session.description.name,
