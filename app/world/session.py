@@ -82,13 +82,20 @@ class Tick(NamedTuple):
     disturbed: bool = False  # an external force acted on the arm within DISTURBANCE_GRACE_S before the tick's end
     instability: str | None = None  # MuJoCo's own instability warning during the tick (it then resets the state)
     divergence: str | None = None  # why the tick counts as diverged: "torque", "joint speed", "non-finite state", "mujoco: …"
-    sampling_margin: float = math.inf  # 2/dt over λmax(Λ⁻¹K_D) at the tick's state: < 1, eq. 9 is unstable at this rate
     supplied_energy: float = 0.0  # passivity ledger at the tick's start: S, J
     passivity_margin: float = 0.0  # L = V − V(t₀) − S, J
     saturated: bool = False  # a plant torque limit clipped τ during the tick
     tau_ext_estimate: np.ndarray | None = None  # (nv,) the observer's τ̂_ext at the tick's start, N·m (controllers/observer.py)
     tau_ext_ideal: np.ndarray | None = None  # (nv,) what an ideal observer would read: the plant's true unmodelled torque
     # (M q̈ + C v + g − τ over the past ticks, from the plant's own motion) through the observer's own filter
+    params: Params | None = None  # the parameters the tick ran with
+    dt: float = math.nan  # its control period, s
+
+    @property
+    def sampling_margin(self) -> float:
+        """2/dt over the fastest damping rate at the tick's state (`controllers.sampling`): < 1, eq. 9 is unstable
+        at this rate. Computed when read: the page reads it a few times a second, not on every tick."""
+        return math.inf if self.params is None else sampling_margin(self.terms, self.params, self.dt)
 
     @property
     def external_force_estimate(self) -> np.ndarray:
@@ -327,16 +334,14 @@ class Session:
     def tick(self) -> Tick:
         """Run one control period and report it."""
         self._apply_requests()
-        controller = self.controller(self.controller_name)
-        q, v = self.sim.state()
+        controller = self._controllers.get(self.controller_name) or self.controller(self.controller_name)
+        sim, dt, ref, goal, params = self.sim, self.dt, self.reference, self.goal, self.params
+        q, v = sim.state()
         start = time.perf_counter()
         terms = self.robot.terms(q, v)
         terms_done = time.perf_counter()
-        ref, goal, params = self.reference, self.goal, self.params
-        applied = self.sim.applied  # what the motors delivered over the last tick
-        tau_ext = self.observer.update(terms, applied, self.dt, params.observer_gain)
-        u_nom = reference_input(ref, goal, params)
-        command = controller.step(terms, ref, u_nom, params, tau_ext)
+        tau_ext = self.observer.update(terms, sim.applied, dt, params.observer_gain)  # applied: over the last tick
+        command = controller.step(terms, ref, reference_input(ref, goal, params), params, tau_ext)
         done = time.perf_counter()
         tau_ext_ideal = self._ideal.prediction
         ledger = self.ledger.observe(command.V)
@@ -344,15 +349,15 @@ class Session:
         # Euclidean norms; `not (x <= limit)` is also true for NaN, so one comparison covers non-finite values.
         divergence = None if tau.dot(tau) <= MAX_TORQUE**2 else "torque"
         joint_limit, instability, saturated = False, None, False
-        disturbed = self.time + self.dt <= self.disturbed_until
+        disturbed = self.time + dt <= self.disturbed_until
         if divergence is None:
-            saturated = self.sim.set_torque(tau)
-            joint_limit = self.sim.step(self.substeps)
-            instability = self.sim.instability()
-            self.reference = ref.integrate(command.u_r, self.dt)
-            self.ledger.supply(terms, ref.xi, self.reference.xi, self.sim.external, self.sim.timestep)
-            q_next, v_next = self.sim.state()
-            self._ideal.step_unmodelled(terms, v_next, self.sim.applied, self.dt, params.observer_gain)
+            saturated = sim.set_torque(tau)
+            joint_limit = sim.step(self.substeps)
+            instability = sim.instability()
+            self.reference = ref.integrate(command.u_r, dt)
+            self.ledger.supply(terms, ref.xi, self.reference.xi, sim.external, sim.timestep)
+            q_next, v_next = sim.state()
+            self._ideal.step_unmodelled(terms, v_next, sim.applied, dt, params.observer_gain)
             xi_r = self.reference.xi
             speed_limit = MAX_TRANSIENT_SPEED if disturbed else MAX_JOINT_SPEED
             if instability is not None:
@@ -361,12 +366,9 @@ class Session:
                 divergence = "non-finite state"
             elif not v_next.dot(v_next) <= speed_limit**2:
                 divergence = "joint speed"
-        tick = Tick(
-            t=self.time, terms=terms, reference=ref, goal=goal, command=command, diverged=divergence is not None,
-            terms_time_s=terms_done - start, step_time_s=done - start, joint_limit=joint_limit, disturbed=disturbed,
-            instability=instability, sampling_margin=sampling_margin(terms, params, self.dt), divergence=divergence,
-            supplied_energy=ledger.supplied, passivity_margin=ledger.margin, saturated=saturated,
-            tau_ext_estimate=tau_ext, tau_ext_ideal=tau_ext_ideal,
-        )  # fmt: skip
-        self.time += self.dt
+        # Positional, in Tick's field order (keywords cost ~1 µs more a tick).
+        tick = Tick(self.time, terms, ref, goal, command, divergence is not None, terms_done - start, done - start,
+                    joint_limit, disturbed, instability, divergence, ledger.supplied, ledger.margin, saturated, tau_ext,
+                    tau_ext_ideal, params, dt)  # fmt: skip
+        self.time += dt
         return tick

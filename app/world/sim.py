@@ -163,8 +163,11 @@ class Sim:
         m, d = self.model, self.data
         limited = False
         self.external = []
+        velocities = self._views[1] if self._views is not None else None
         for _ in range(n):
-            v_before = d.qvel[self.map.dof]  # a copy (fancy indexing)
+            # v at the step's start, needed only if an external force acts on it (known for the push and the
+            # spring before the step, for the joint-limit rows after it).
+            v_before = velocities.copy() if velocities is not None else d.qvel[self.map.dof]
             if self._pushing:
                 self._apply_push()
             if self._drag is not None:
