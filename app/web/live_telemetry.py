@@ -32,6 +32,8 @@ from ..usage import DEFAULT_LIVE_EVERY
 from .handover import BoundedQueue
 from .live_loop import Event
 
+COMPARE_LIVE_BLOCKS = 2.5  # compare mode's live blocks, in single-arm blocks (`LiveTelemetry`)
+
 
 def live_recording(url: str) -> rr.RecordingStream:
     """A recording stream that streams to a gRPC proxy at `url` (`rerun+http://HOST:PORT/proxy`)."""
@@ -149,6 +151,10 @@ class LiveTelemetry:
         self.live = live
         self.period_s = period_s
         self._live_block, self._live_every = max(1, block // live_every), live_every  # 0.1 s a block at 1 kHz
+        # Compare mode's arms send blocks of COMPARE_LIVE_BLOCKS times that (0.25 s at 1 kHz): a block costs the
+        # thread ~0.2 ms whatever its length (14 entities, one Arrow batch each), and at 0.1 s the four arms'
+        # blocks cost 21 µs per arm and tick, a tenth of what the control thread has for them at 1 kHz.
+        self._compare_live_block = max(1, round(COMPARE_LIVE_BLOCKS * self._live_block))
         self._rec_block = 10 * block  # 1 s a chunk: a file's index grows with its chunks
         # One buffer per arm label (None outside compare mode; a controller's name inside it).
         self._live_buffers: dict[str | None, TickBuffer] = {}
@@ -235,7 +241,8 @@ class LiveTelemetry:
             if (item.arm is not None) != self._compare:
                 self._switch_layout(live, rec)
             if live:
-                buffer = _buffer(self._live_buffers, item.arm, self._live_block, self._live_every)
+                block = self._live_block if item.arm is None else self._compare_live_block
+                buffer = _buffer(self._live_buffers, item.arm, block, self._live_every)
                 if buffer.add(item.tick, item.epsilon, t=item.t):
                     buffer.flush(live)
             if rec:
