@@ -31,7 +31,7 @@ import numpy as np
 
 from .jit import kernel
 from .linalg import mat_vec
-from .robot import Terms
+from .robot import Terms, TermsLayout
 
 
 class DisturbanceFilter:
@@ -97,6 +97,12 @@ def tool_force_distance(terms: Terms, tau_a: np.ndarray, tau_b: np.ndarray) -> f
     return _tool_force_distance(terms.packed, terms.layout.dtype, tau_a, tau_b)
 
 
+def tool_force_distances(packed: np.ndarray, layout: TermsLayout, tau_a: np.ndarray, tau_b: np.ndarray) -> np.ndarray:
+    """`tool_force_distance` of many ticks in one call: `packed` (k, layout.size) holds one `Terms` buffer a row,
+    `tau_a` and `tau_b` (k, nv) the torques."""
+    return _tool_force_distances(packed, layout.dtype, tau_a, tau_b)
+
+
 @kernel
 def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN001, ANN202
     """One observer update in place: the residual e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1} filtered
@@ -145,3 +151,11 @@ def _tool_force(packed, layout, tau):  # noqa: ANN001, ANN202
 @kernel
 def _tool_force_distance(packed, layout, tau_a, tau_b):  # noqa: ANN001, ANN202
     return np.sqrt(np.sum(_tool_force(packed, layout, tau_a - tau_b) ** 2))
+
+
+@kernel
+def _tool_force_distances(packed, layout, tau_a, tau_b):  # noqa: ANN001, ANN202
+    distances = np.empty(packed.shape[0])
+    for i in range(packed.shape[0]):
+        distances[i] = _tool_force_distance(packed[i], layout, tau_a[i], tau_b[i])
+    return distances

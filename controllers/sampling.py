@@ -25,13 +25,26 @@ import numpy as np
 from .jit import kernel
 from .linalg import cholesky
 from .params import Params
-from .robot import Terms
+from .robot import Terms, TermsLayout
 
 
 def sampling_margin(terms: Terms, params: Params, dt: float) -> float:
     """2 / (dt s_max) at this state, s_max the fastest rate of the task damping (λmax(Λ⁻¹ K_D)) and of the
     null-space damping (d λmax(P)); below 1 the closed-form laws are unstable at this rate."""
     return 2.0 / (dt * _max_rate(terms.packed, terms.layout.dtype, params.kd_lin, params.kd_ang, params.d_null))
+
+
+def sampling_margins(packed: np.ndarray, layout: TermsLayout, params: Params, dt: float) -> np.ndarray:
+    """`sampling_margin` of many states in one call: `packed` (k, layout.size) holds one `Terms` buffer a row."""
+    return 2.0 / (dt * _max_rates(packed, layout.dtype, params.kd_lin, params.kd_ang, params.d_null))
+
+
+@kernel
+def _max_rates(packed, layout, kd_lin, kd_ang, d_null):  # noqa: ANN001, ANN202
+    rates = np.empty(packed.shape[0])
+    for i in range(packed.shape[0]):
+        rates[i] = _max_rate(packed[i], layout, kd_lin, kd_ang, d_null)
+    return rates
 
 
 @kernel

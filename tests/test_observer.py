@@ -11,7 +11,7 @@ from app.world.plant import PlantOptions
 from app.world.robots import get_scenario
 from app.world.session import Session
 from controllers import Goal
-from controllers.observer import DisturbanceFilter
+from controllers.observer import DisturbanceFilter, tool_force_distance, tool_force_distances
 
 
 def still_session(**kwargs) -> Session:
@@ -96,3 +96,17 @@ def test_filter_tracks_a_ramp_without_standing_error_and_is_off_at_zero_gain() -
     assert prediction[0] == pytest.approx(rate * 400 * dt, abs=1e-6)
     off = DisturbanceFilter(1)
     assert off.step(np.array([3.0]), dt, 0.0)[0] == 0.0
+
+
+def test_many_ticks_force_distances_are_each_ticks(robot) -> None:  # noqa: ANN001
+    """`tool_force_distances` (a run's statistics fold a chunk of ticks in one call) equals `tool_force_distance`
+    tick by tick, and a torque Jᵀ F reads as F."""
+    rng = np.random.default_rng(8)
+    terms = [robot.terms(q, np.zeros(7)) for q in rng.uniform(-2.0, 2.0, (6, 7))]
+    forces = rng.normal(0.0, 30.0, (6, 3))
+    tau_a = np.stack([t.J[:3].T @ f for t, f in zip(terms, forces)])
+    tau_b = rng.normal(0.0, 1.0, (6, 7))
+    distances = tool_force_distances(np.stack([t.packed for t in terms]), robot.layout, tau_a, tau_b)
+    np.testing.assert_array_equal(distances, [tool_force_distance(t, a, b) for t, a, b in zip(terms, tau_a, tau_b)])
+    zero = tool_force_distances(np.stack([t.packed for t in terms]), robot.layout, tau_a, np.zeros_like(tau_a))
+    np.testing.assert_allclose(zero, np.linalg.norm(forces, axis=1), rtol=1e-9)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers import Params, RobotModel
-from controllers.sampling import sampled_null_damping, sampling_margin
+from controllers.sampling import sampled_null_damping, sampling_margin, sampling_margins
 
 # The wrist held straight (q₆ ≈ 0: joints 5 and 7 coaxial), where a 150 N drag sent the arm to 646 rad/s at
 # 500 Hz, and a bent-wrist posture near q₀.
@@ -50,3 +50,12 @@ def test_the_sampling_margin_is_set_by_the_fastest_mode_task_or_self_motion(robo
         null = params.d_null * np.linalg.eigvalsh(null_space_inverse(robot, q))[-1]
         assert (null > task) == self_motion_fastest
         assert np.isclose(sampling_margin(t, params, dt), 2.0 / (dt * max(task, null)), rtol=1e-8)
+
+
+def test_many_states_margins_are_each_states_margin(robot: RobotModel) -> None:
+    """`sampling_margins` (a run's statistics fold a chunk of ticks in one call) equals `sampling_margin` per state."""
+    params, dt = Params(), 1.0 / 333.0
+    rng = np.random.default_rng(4)
+    terms = [robot.terms(q, rng.normal(0.0, 0.5, 7)) for q in (STRAIGHT, BENT, *rng.uniform(-2.0, 2.0, (6, 7)))]
+    margins = sampling_margins(np.stack([t.packed for t in terms]), robot.layout, params, dt)
+    np.testing.assert_array_equal(margins, [sampling_margin(t, params, dt) for t in terms])

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from controllers.observer import tool_force_distances
+from controllers.sampling import sampling_margins
 
 from ..world.drag import MAX_FORCE_N, Spring
 from ..world.ledger import ENERGY_FLOOR_J
@@ -69,9 +73,10 @@ def _fmin(current: float, values: np.ndarray) -> float:
 class RunStats:
     """Streaming statistics of a run, one `add` per tick.
 
-    `add` keeps the tick's figures as one row, and every `CHUNK` ticks the rows are folded into the figures
-    below with numpy (per tick, folding field by field in Python cost ~6 µs, a twentieth of a tick). Read them
-    after `fold()` (`summarize` and `recovery` fold first)."""
+    `add` only keeps the tick; every `CHUNK` ticks they are folded into the figures below with numpy and
+    one compiled call for each per-state figure (the sampling margin, the estimate's force error): folding
+    tick by tick in Python cost ~12 µs a tick, a tenth of one. Read the figures after `fold()` (`summarize`
+    and `recovery` fold first)."""
 
     steps: int = 0
     min_mu: float = math.inf
@@ -96,25 +101,21 @@ class RunStats:
     max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
     step_times_s: list[np.ndarray] = field(default_factory=list)  # per tick, in chunks
     mus: list[np.ndarray] = field(default_factory=list)  # μ per tick, in chunks, for the recovery figures
-    _rows: list[tuple] = field(default_factory=list)  # the ticks not folded yet
-    _taus: list[np.ndarray] = field(default_factory=list)
+    _ticks: list[tuple[Tick, float]] = field(default_factory=list)  # (tick, ε) not folded yet
 
     def add(self, tick: Tick, epsilon: float) -> None:
-        c, terms = tick.command, tick.terms
-        self._rows.append((c.V, c.mu, epsilon, c.Vdot, c.qp_status not in _SOLVED, c.fallback, c.relaxed,
-                           tick.joint_limit, tick.sampling_margin, tick.saturated, tick.passivity_margin,
-                           tick.supplied_energy, tick.step_time_s, terms.max_speed, terms.kinetic_energy,
-                           tick.external_force_estimate_error))  # fmt: skip
-        self._taus.append(c.tau)
-        if len(self._rows) >= CHUNK:
+        self._ticks.append((tick, epsilon))
+        if len(self._ticks) >= CHUNK:
             self.fold()
 
     def fold(self) -> None:
         """Fold the ticks added since the last fold into the figures."""
-        if not self._rows:
+        if not self._ticks:
             return
-        (V, mu, epsilon, Vdot, failed, fallback, relaxed, joint_limit, sampling, saturated, L, S, step_time, speed,
-         kinetic, force_error) = np.array(self._rows, dtype=float).T  # fmt: skip
+        ticks = [tick for tick, _ in self._ticks]
+        commands = [tick.command for tick in ticks]
+        epsilon = np.array([eps for _, eps in self._ticks])
+        V, mu, Vdot = (np.array([getattr(c, name) for c in commands], dtype=float) for name in ("V", "mu", "Vdot"))
         if self.steps == 0:
             self.v_start = float(V[0])
             increases = V[1:] - V[:-1]
@@ -127,22 +128,42 @@ class RunStats:
         self.steps_mu_below_eps += int(np.count_nonzero(mu < epsilon - MU_TOLERANCE))
         self.max_vdot = _fmax(self.max_vdot, Vdot)
         self.steps_vdot_positive += int(np.count_nonzero(Vdot > VDOT_TOLERANCE))
-        self.qp_failures += int(failed.sum())
-        self.fallback_steps += int(fallback.sum())
-        self.relaxed_steps += int(relaxed.sum())
-        self.max_abs_tau = _fmax(self.max_abs_tau, np.abs(np.concatenate(self._taus)))
-        self.joint_limit_steps += int(joint_limit.sum())
-        self.min_sampling_margin = _fmin(self.min_sampling_margin, sampling)
-        self.saturated_steps += int(saturated.sum())
+        self.qp_failures += sum(c.qp_status not in _SOLVED for c in commands)
+        self.fallback_steps += sum(c.fallback for c in commands)
+        self.relaxed_steps += sum(c.relaxed for c in commands)
+        self.max_abs_tau = _fmax(self.max_abs_tau, np.abs(np.concatenate([c.tau for c in commands])))
+        self.joint_limit_steps += sum(tick.joint_limit for tick in ticks)
+        self.saturated_steps += sum(tick.saturated for tick in ticks)
+        L, S, step_time = (np.array([getattr(tick, name) for tick in ticks], dtype=float)
+                           for name in ("passivity_margin", "supplied_energy", "step_time_s"))  # fmt: skip
         self.max_passivity_margin = _fmax(self.max_passivity_margin, L)  # NaN never becomes the maximum
         self.max_abs_supplied_energy = _fmax(self.max_abs_supplied_energy, np.abs(S))
         self.supplied_energy_last = float(S[-1])
-        self.max_joint_speed = _fmax(self.max_joint_speed, speed)
-        self.max_kinetic_energy = _fmax(self.max_kinetic_energy, kinetic)
-        self.max_force_error = _fmax(self.max_force_error, force_error)
+        self._fold_states(ticks)
         self.step_times_s.append(step_time)
         self.mus.append(mu)
-        self._rows, self._taus = [], []
+        self._ticks = []
+
+    def _fold_states(self, ticks: list[Tick]) -> None:
+        """The figures of the ticks' states: joint speed and kinetic energy (from `Terms`), the sampling margin
+        and the estimate's force error (one compiled call each over the chunk, per run of equal settings)."""
+        layout = ticks[0].terms.layout
+        packed = np.stack([tick.terms.packed for tick in ticks])
+        self.max_joint_speed = _fmax(self.max_joint_speed, packed[:, layout.slices["max_speed"][0]])
+        self.max_kinetic_energy = _fmax(self.max_kinetic_energy, packed[:, layout.slices["kinetic_energy"][0]])
+        start = 0
+        for _, group in itertools.groupby(ticks, key=lambda tick: (id(tick.params), tick.dt)):
+            first, stop = next(group), start + 1 + sum(1 for _ in group)
+            if first.params is not None:
+                margins = sampling_margins(packed[start:stop], layout, first.params, first.dt)
+                self.min_sampling_margin = _fmin(self.min_sampling_margin, margins)
+            start = stop
+        seen = [i for i, tick in enumerate(ticks) if tick.tau_ext_estimate is not None and tick.tau_ext_ideal is not None]
+        if seen:
+            estimates = np.stack([ticks[i].tau_ext_estimate for i in seen])
+            ideals = np.stack([ticks[i].tau_ext_ideal for i in seen])
+            self.max_force_error = _fmax(self.max_force_error, tool_force_distances(packed[seen], layout, estimates,
+                                                                                    ideals))  # fmt: skip
 
     def recovery(self, dt: float, epsilon: float, windows: Sequence[tuple[float, float]]) -> dict:
         """μ after disturbances: `mu_settled_after_s`, the earliest time from which μ ≥ MU_RECOVERED ε on every
