@@ -11,7 +11,7 @@ import sys
 import time
 from typing import Callable, TextIO
 
-from controllers import CONTROLLER_NAMES
+from controllers import CONTROLLER_NAMES, qp
 from controllers.jit import cached
 
 MESSAGE = "compiling controller kernels (first start only, ~30 s)…"
@@ -19,7 +19,9 @@ MESSAGE = "compiling controller kernels (first start only, ~30 s)…"
 
 def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None) -> None:
     """Run one discarded step of each controller, which compiles every kernel (or loads it from numba's
-    cache); `progress(i, n, name)` is called before each of the n controllers."""
+    cache), solve through piqp's path, and fold one tick into a run's statistics (their kernels);
+    `progress(i, n, name)` is called before each of the n controllers."""
+    from .studies.experiment import RunStats
     from .world.robots import get_scenario
     from .world.session import Session
 
@@ -30,6 +32,10 @@ def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None)
             session = Session(get_scenario("paper"), controller_name=name)
         else:
             session.controller(name)
+    qp.warm_up()  # piqp's path, which a step along the scenario does not reach
+    stats = RunStats()
+    stats.add(session.tick(), session.params.epsilon)
+    stats.fold()
 
 
 def ensure_compiled(out: TextIO = sys.stderr, quiet: bool = False) -> bool:

@@ -100,7 +100,7 @@ class QpSolver:
         h = np.concatenate([np.atleast_1d(con.h) for con in constraints]) if constraints else np.zeros(0)
         return self.solve_stacked(P, c, G, h)
 
-    def solve_least_squares(self, w: Whitened) -> QpSolution:
+    def solve_least_squares(self, w: Whitened, projection: bool = True) -> QpSolution:
         """min ‖A x + b‖² s.t. G x ≤ h from its whitened form; `x` is in the original variables.
 
         First the projection's own active set (`project`, compiled, a few µs: the most violated row joins until
@@ -109,12 +109,12 @@ class QpSolver:
         and those the builder marked as likely to bind); if its solution breaks another row, that row joins and
         it solves again (a solution of fewer rows that satisfies them all is optimal). Most rows (the joint
         ranges far from their limits) never reach a solver. With every row slack, x₀ is returned with zero
-        multipliers and no solver call (status "solved")."""
+        multipliers and no solver call (status "solved"). `projection=False` goes to piqp at once (`warm_up`)."""
         start = time.perf_counter()
         if not w.finite:
             return self.solve_stacked(_IDENTITY[w.c.shape[0]], w.c, w.G, w.h, finite=False)._replace(started_at=start)
         ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, PROJECTION_TOL)
-        if ok:
+        if ok and projection:
             return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
         n = w.c.shape[0]
         working = w.working
@@ -171,6 +171,18 @@ class QpSolver:
         result = solver.result  # x and z_u are views into the solver's memory, overwritten by the next solve
         x, duals = result.x.copy(), result.z_u.copy() if m else None
         return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels of piqp's path, which a tick reaches only where the
+    projection declines: piqp on the working rows, the soft fallback on rows that conflict, and a problem given
+    as P, c, G, h."""
+    solver, b, none = QpSolver(), np.array([1.0, 1.0]), np.zeros(2, dtype=np.bool_)
+    rows = np.eye(2)
+    solver.solve_least_squares(whiten(np.eye(2), b, rows, np.array([-2.0, 0.0]), none), projection=False)
+    conflicting = np.array([[1.0, 0.0], [-1.0, 0.0]])  # x₀ ≤ −2 and x₀ ≥ 2
+    solver.solve_soft(whiten(np.eye(2), b, conflicting, np.array([-2.0, -2.0]), none), np.ones(2))
+    solver.solve_stacked(np.eye(2), b, rows, np.zeros(2))
 
 
 _IDENTITY = {n: np.eye(n) for n in range(1, 32)}
