@@ -11,17 +11,20 @@ import sys
 import time
 from typing import Callable, TextIO
 
+import numpy as np
+
 from controllers import CONTROLLER_NAMES, qp
 from controllers.jit import cached
+from controllers.observer import tool_force_distances
+from controllers.sampling import sampling_margins
 
 MESSAGE = "compiling controller kernels (first start only, ~30 s)…"
 
 
 def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None) -> None:
     """Run one discarded step of each controller, which compiles every kernel (or loads it from numba's
-    cache), solve through piqp's path, and fold one tick into a run's statistics (their kernels);
+    cache), solve through piqp's path, and compute a run's statistics of one tick (their kernels);
     `progress(i, n, name)` is called before each of the n controllers."""
-    from .studies.experiment import RunStats
     from .world.robots import get_scenario
     from .world.session import Session
 
@@ -33,9 +36,10 @@ def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None)
         else:
             session.controller(name)
     qp.warm_up()  # piqp's path, which a step along the scenario does not reach
-    stats = RunStats()
-    stats.add(session.tick(), session.params.epsilon)
-    stats.fold()
+    tick = session.tick()  # a run's statistics (app/studies/experiment.py) fold chunks of ticks like this one
+    packed, layout = np.stack([tick.terms.packed]), tick.terms.layout
+    sampling_margins(packed, layout, session.params, session.dt)
+    tool_force_distances(packed, layout, np.stack([tick.tau_ext_estimate]), np.stack([tick.tau_ext_ideal]))
 
 
 def ensure_compiled(out: TextIO = sys.stderr, quiet: bool = False) -> bool:
