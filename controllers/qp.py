@@ -113,9 +113,10 @@ class QpSolver:
         start = time.perf_counter()
         if not w.finite:
             return self.solve_stacked(_IDENTITY[w.c.shape[0]], w.c, w.G, w.h, finite=False)._replace(started_at=start)
-        ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, PROJECTION_TOL)
-        if ok and projection:
-            return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
+        if projection:
+            ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, PROJECTION_TOL)
+            if ok:
+                return QpSolution(x, "solved", True, time.perf_counter() - start, duals, start)
         n = w.c.shape[0]
         working = w.working
         while True:

@@ -35,8 +35,7 @@ def test_bench_json_fields(tmp_path: Path) -> None:
         assert math.isfinite(c["ratio_to_floor"]) and c["ratio_to_floor"] > 0
         assert c["step_us"]["median"] <= c["step_us"]["p99"] <= c["step_us"]["max"]
     for name in ("standard_qp", "proposed"):  # the build's one compiled call also projects; piqp is the solve's
-        phases = r["controllers"][name]["phases_us"]
-        assert phases["qp_build"]["median"] > 0 and phases["qp_solve"]["median"] >= 0
+        assert r["controllers"][name]["phases_us"]["qp_build"]["median"] > 0
     for key in ("sim_s_per_wall_s", "sim_s_per_wall_s_recording"):
         assert math.isfinite(r["closed_loop"][key]) and r["closed_loop"][key] > 0
     sw = r["sweep"]

@@ -73,7 +73,8 @@ def test_the_one_call_tick_decides_as_the_step_by_step_path(robot: RobotModel, p
     the step-by-step path returns (`_control_slow`: the same kernels one by one, piqp where the projection
     declines), on states where rows bind, pushed (an external torque estimate) or not, with the motors' box
     as rows or not; and it decides most of them itself."""
-    from controllers.task_qp import _decide
+    from controllers.qp import PROJECTION_TOL
+    from controllers.task_qp import ACTIVE_MULTIPLIER, _decide
 
     model = robot.model
     limits = np.array([39.0] * 4 + [9.0] * 3)
@@ -86,7 +87,7 @@ def test_the_one_call_tick_decides_as_the_step_by_step_path(robot: RobotModel, p
         u_nom = nominal_input(s.reference, s.goal, PARAMS.kp_ref, PARAMS.kd_ref)
         tau_ext = t.J.T @ np.r_[rng.normal(0.0, 30.0, 3), np.zeros(3)]  # a push at the tool, as the observer reads it
         args = ctrl._problem_args(t, s.reference, u_nom, PARAMS, tau_ext)
-        decided += _decide(*args, 1e-10, 1e-8, np.empty(2 * t.v.shape[0] + 6 + ctrl._max_rows))[0]
+        decided += _decide(*args, PROJECTION_TOL, ACTIVE_MULTIPLIER, np.empty(2 * t.v.shape[0] + 6 + ctrl._max_rows))[0]
         fast, slow = ctrl._control(t, s.reference, u_nom, PARAMS, tau_ext), ctrl._control_slow(t, s.reference, u_nom,
                                                                                                PARAMS, tau_ext)
         for field in ("tau", "qdd", "u_r"):
