@@ -15,8 +15,8 @@ import numpy as np
 
 from controllers import CONTROLLER_NAMES, qp
 from controllers.jit import cached
-from controllers.observer import tool_force_distances
-from controllers.sampling import sampling_margins
+from controllers.observer import DisturbanceFilter, tool_force_distances
+from controllers.sampling import min_sampling_margin, sampling_margin
 
 MESSAGE = "compiling controller kernels (first start only, ~30 s)…"
 
@@ -37,9 +37,12 @@ def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None)
             session.controller(name)
     qp.warm_up()  # piqp's path, which a step along the scenario does not reach
     tick = session.tick()  # a run's statistics (app/studies/experiment.py) fold chunks of ticks like this one
-    packed, layout = np.stack([tick.terms.packed]), tick.terms.layout
-    sampling_margins(packed, layout, session.params, session.dt)
-    tool_force_distances(packed, layout, np.stack([tick.tau_ext_estimate]), np.stack([tick.tau_ext_ideal]))
+    packed, layout, one = np.stack([tick.terms.packed]), tick.terms.layout, np.ones(1)
+    min_sampling_margin(packed, layout, session.params, session.dt)
+    sampling_margin(tick.terms, session.params, session.dt)  # the page reads it (`Tick.sampling_margin`)
+    tool_force_distances(packed, layout, np.stack([tick.tau_ext_estimate]), np.stack([tick.tau_applied]))
+    DisturbanceFilter(len(tick.v)).steps_unmodelled(packed, layout, np.stack([tick.v]), np.stack([tick.tau_applied]),
+                                                     one * session.dt, one)  # fmt: skip
 
 
 def ensure_compiled(out: TextIO = sys.stderr, quiet: bool = False) -> bool:

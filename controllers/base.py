@@ -1,4 +1,5 @@
-"""The controller interface: one method, `step(terms, reference, u_nom, params) -> Command`.
+"""The controller interface: one method, `step(terms, reference, u_nom, params) -> Command` (and `tick`, the loop's
+observer, reference input, step and reference integration in one).
 
 A controller decides the joint torque τ and the input u_r fed to the reference system, given the model at
 this tick and the observer's estimate of the external joint torque (`observer.py`). Everything the
@@ -17,10 +18,11 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
+from .observer import MomentumObserver
 from .params import Params
 from .passivity import TaskError, task_error
 from .qp import QpSolution
-from .reference import ReferenceState
+from .reference import Goal, ReferenceState, reference_input
 from .robot import Terms
 
 
@@ -74,7 +76,23 @@ class Controller(ABC):
         """Decide τ and u_r at this tick; `tau_ext` is the estimated external joint torque (N·m, None: zero).
         Never raises on a solver failure: it falls back (see `fallback`)."""
         start = time.perf_counter()
-        decision = self._control(terms, reference, u_nom, params, _ZERO[terms.v.shape[0]] if tau_ext is None else tau_ext)
+        tau_ext = _ZERO[terms.v.shape[0]] if tau_ext is None else tau_ext
+        return self._command(start, terms, reference, params, self._control(terms, reference, u_nom, params, tau_ext))
+
+    def tick(self, terms: Terms, reference: ReferenceState, goal: Goal, params: Params, observer: MomentumObserver,
+             tau_applied: np.ndarray, dt: float) -> tuple[Command, np.ndarray, ReferenceState]:  # fmt: skip
+        """The loop's part of one control period: update the observer with the torque applied over the last one,
+        take the reference's input toward the goal, `step`, and integrate the reference over dt with the u_r
+        decided. Returns the command, τ̂_ext and the reference for the next tick. The QP controllers do all of
+        it in one compiled call (`TaskQP.tick`), with the same result."""
+        tau_ext = observer.update(terms, tau_applied, dt, params.observer_gain)
+        command = self.step(terms, reference, reference_input(reference, goal, params), params, tau_ext)
+        return command, tau_ext, reference.integrate(command.u_r, dt)
+
+    def _command(self, start: float, terms: Terms, reference: ReferenceState, params: Params,
+                 decision: Decision) -> Command:  # fmt: skip
+        """The Command of a step that started at `start` (perf_counter) and decided `decision`: the documented
+        fallback where the QP failed or τ is not finite, and the diagnostics."""
         qp = decision.qp
         use_fallback = (qp is not None and not qp.solved) or not decision.tau_finite
         if use_fallback:

@@ -47,15 +47,21 @@ class DisturbanceFilter:
 
     def step(self, sample: np.ndarray, dt: float, gain: float) -> np.ndarray:
         """Take one sample (the signal over the period just ended) and return the prediction for the next one."""
-        self.prediction = _filter_step(self.state, sample, dt, min(gain * dt, 1.0))
+        self.prediction = _filter_step(self.state, sample, dt, filter_gain(gain, dt))
         return self.prediction
 
-    def step_unmodelled(self, terms: Terms, v_next: np.ndarray, tau: np.ndarray, dt: float, gain: float) -> np.ndarray:
-        """`step` with the sample M (v_next − v)/dt + C v + g − τ: the torque the model does not explain over a
-        period that went from the terms' state to v_next under τ (what an ideal observer would read)."""
-        self.prediction = _unmodelled_step(terms.packed, terms.layout.dtype, v_next, tau, self.state, dt,
-                                           min(gain * dt, 1.0))  # fmt: skip
-        return self.prediction
+    def steps_unmodelled(self, packed: np.ndarray, layout: TermsLayout, v_next: np.ndarray, tau: np.ndarray,
+                         dt: np.ndarray, gain: np.ndarray) -> np.ndarray:  # fmt: skip
+        """`step` over many periods in one call, each with the sample M (v_next − v)/dt + C v + g − τ: the torque
+        the model does not explain over a period that went from a `Terms` state to v_next under τ (what an ideal
+        observer would read). Row i of `packed` (k, layout.size) is period i's `Terms` buffer, of `v_next` and `tau`
+        (k, nv) its end velocity and torque, of `dt` and `gain` (k,) its period and K_O; returns the (k, nv)
+        predictions, each for the period after its row."""
+        k = np.minimum(gain * dt, 1.0)  # `filter_gain`, row by row
+        predictions = _unmodelled_steps(packed, layout.dtype, v_next, tau, self.state, dt, k)
+        if predictions.shape[0]:
+            self.prediction = predictions[-1].copy()
+        return predictions
 
 
 class MomentumObserver:
@@ -73,18 +79,27 @@ class MomentumObserver:
 
     def reset(self) -> None:
         """Start again at the next update (τ̂ = 0 there): after a reset of the arm or a jump of its state."""
-        self._started = False
-        self._previous = np.zeros((2, self.nv))  # p and Cᵀ v − g at the previous tick
+        self.started = False  # an update has recorded p and Cᵀ v − g (the first one only records them)
+        self.previous = np.zeros((2, self.nv))  # p and Cᵀ v − g at the previous tick
         self.filter.reset()
 
     def update(self, terms: Terms, tau_applied: np.ndarray, dt: float, gain: float) -> np.ndarray:
         """τ̂_ext at this tick, given the torque the motors applied since the previous update (N·m), the period
         dt (s) and K_O (1/s)."""
-        f = self.filter
-        f.prediction = _observe(terms.packed, terms.layout.dtype, self._previous, tau_applied, f.state, dt,
-                                min(gain * dt, 1.0), self._started)  # fmt: skip
-        self._started = True
-        return f.prediction
+        return self.updated(observe(terms.packed, terms.layout.dtype, self.previous, tau_applied, self.filter.state,
+                                     dt, filter_gain(gain, dt), self.started))  # fmt: skip
+
+    def updated(self, prediction: np.ndarray) -> np.ndarray:
+        """Record an update that `observe` made in place on `previous` and `filter.state` (compiled callers run it
+        inside their own kernel: `task_qp`); returns τ̂_ext."""
+        self.filter.prediction = prediction
+        self.started = True
+        return prediction
+
+
+def filter_gain(gain: float, dt: float) -> float:
+    """The α-β filter's K_O dt, capped at 1 (dead-beat)."""
+    return min(gain * dt, 1.0)
 
 
 def tool_force(terms: Terms, tau: np.ndarray) -> np.ndarray:
@@ -104,7 +119,7 @@ def tool_force_distances(packed: np.ndarray, layout: TermsLayout, tau_a: np.ndar
 
 
 @kernel
-def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN001, ANN202
+def observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN001, ANN202
     """One observer update in place: the residual e_k = (p_k − p_{k−1}) / dt − (τ + Cᵀ v − g)_{k−1} filtered
     (skipped at the first update, which only records p and Cᵀ v − g); returns the new prediction."""
     t = packed.view(layout)[0]
@@ -120,10 +135,13 @@ def _observe(packed, layout, previous, tau, state, dt, k, started):  # noqa: ANN
 
 
 @kernel
-def _unmodelled_step(packed, layout, v_next, tau, state, dt, k):  # noqa: ANN001, ANN202
-    """`_filter_step` of M (v_next − v)/dt + C v + g − τ at the terms' state."""
-    t = packed.view(layout)[0]
-    return _filter_step(state, mat_vec(t.M, (v_next - t.v) / dt) + t.nle - tau, dt, k)
+def _unmodelled_steps(packed, layout, v_next, tau, state, dt, k):  # noqa: ANN001, ANN202
+    """`_filter_step` of M (v_next − v)/dt + C v + g − τ at each row's terms state, in order."""
+    predictions = np.empty(v_next.shape)
+    for i in range(packed.shape[0]):
+        t = packed[i].view(layout)[0]
+        predictions[i] = _filter_step(state, mat_vec(t.M, (v_next[i] - t.v) / dt[i]) + t.nle - tau[i], dt[i], k[i])
+    return predictions
 
 
 @kernel

@@ -46,7 +46,7 @@ class ReferenceState(NamedTuple):
 
     def integrate(self, u_r: np.ndarray, dt: float) -> ReferenceState:
         """One semi-implicit Euler step: ξ += u dt, p += v dt, R ← Exp(ω dt) R."""
-        return ReferenceState(*_integrate(self.R, self.p, self.xi, np.asarray(u_r, dtype=float), dt))
+        return ReferenceState(*integrate_kernel(self.R, self.p, self.xi, np.asarray(u_r, dtype=float), dt))
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,12 +85,12 @@ def nominal_input(ref: ReferenceState, goal: Goal, kp: float, kd: float) -> np.n
 
 def reference_input(ref: ReferenceState, goal: Goal, params: Params) -> np.ndarray:
     """The reference's nominal input as the loop uses it: the PD toward the goal within the speed limits."""
-    return _reference_input(ref.R, ref.p, ref.xi, goal.R, goal.p, params.kp_ref, params.kd_ref, params.ref_max_speed,
+    return reference_input_kernel(ref.R, ref.p, ref.xi, goal.R, goal.p, params.kp_ref, params.kd_ref, params.ref_max_speed,
                             params.ref_max_rate, params.ref_speed_gain)  # fmt: skip
 
 
 @kernel
-def _reference_input(R, p, xi, goal_R, goal_p, kp, kd, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
+def reference_input_kernel(R, p, xi, goal_R, goal_p, kp, kd, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
     """`reference_input` in one call (it runs every tick)."""
     return _limited_input(xi, _nominal_input(R, p, xi, goal_R, goal_p, kp, kd), max_speed, max_rate, gain)
 
@@ -108,7 +108,7 @@ def _limited_input(xi, u, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
 
 
 @kernel
-def _integrate(R, p, xi, u_r, dt):  # noqa: ANN001, ANN202
+def integrate_kernel(R, p, xi, u_r, dt):  # noqa: ANN001, ANN202
     xi_next = xi + u_r * dt
     return mat_mat(exp3(xi_next[3:] * dt), R), p + xi_next[:3] * dt, xi_next
 

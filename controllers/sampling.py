@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import kernel
-from .linalg import cholesky
+from .linalg import cholesky, mat_vec
 from .params import Params
 from .robot import Terms, TermsLayout
 
@@ -34,17 +34,55 @@ def sampling_margin(terms: Terms, params: Params, dt: float) -> float:
     return 2.0 / (dt * _max_rate(terms.packed, terms.layout.dtype, params.kd_lin, params.kd_ang, params.d_null))
 
 
-def sampling_margins(packed: np.ndarray, layout: TermsLayout, params: Params, dt: float) -> np.ndarray:
-    """`sampling_margin` of many states in one call: `packed` (k, layout.size) holds one `Terms` buffer a row."""
-    return 2.0 / (dt * _max_rates(packed, layout.dtype, params.kd_lin, params.kd_ang, params.d_null))
+def min_sampling_margin(packed: np.ndarray, layout: TermsLayout, params: Params, dt: float) -> float:
+    """The least `sampling_margin` of many states in one call (`packed` (k, layout.size) holds one `Terms` buffer a
+    row), exactly: a run's statistics keep only this minimum, and `_fastest_rate` finds it with the eigenvalues of
+    a few of the states instead of all."""
+    return 2.0 / (dt * _fastest_rate(packed, layout.dtype, params.kd_lin, params.kd_ang, params.d_null))
 
 
 @kernel
-def _max_rates(packed, layout, kd_lin, kd_ang, d_null):  # noqa: ANN001, ANN202
-    rates = np.empty(packed.shape[0])
-    for i in range(packed.shape[0]):
-        rates[i] = _max_rate(packed[i], layout, kd_lin, kd_ang, d_null)
-    return rates
+def _fastest_rate(packed, layout, kd_lin, kd_ang, d_null):  # noqa: ANN001, ANN202
+    """max over the rows of `_max_rate`, to round-off the same value. The task part first: a few power iterations
+    (warm-started from the row before: the states of a run change little from tick to tick) give each row's
+    Rayleigh quotient, a lower bound on its λmax; from the largest, L, a Cholesky factorisation of L' I − S with L'
+    just under L shows λmax(S) < L on most rows, and only the others get their eigenvalues (Jacobi). Then the
+    null-space part (`_max_rate`) on the rows whose trace bound exceeds the fastest rate found."""
+    rows = packed.shape[0]
+    x = np.ones(6)
+    lower = 0.0
+    for i in range(rows):
+        S = _rates_matrix(packed[i], layout, kd_lin, kd_ang)[0]
+        for _ in range(3):
+            y = mat_vec(S, x)
+            norm = np.sqrt(np.sum(y * y))
+            if not norm > 0.0:
+                break
+            x = y / norm
+        quotient = np.sum(x * mat_vec(S, x)) / np.sum(x * x)
+        if quotient > lower:  # NaN never is
+            lower = quotient
+    threshold = lower * (1.0 - 1e-10)  # below every λmax ≥ L by far more than the round-off of either method
+    fastest = 0.0
+    for i in range(rows):
+        S = _rates_matrix(packed[i], layout, kd_lin, kd_ang)[0]
+        gap = -S
+        for a in range(6):
+            gap[a, a] += threshold
+        if not cholesky(gap)[1]:  # threshold I − S is not positive definite: λmax(S) may be the fastest
+            rate = largest_eigenvalue(S)
+            if rate > fastest:
+                fastest = rate
+    for i in range(rows):
+        P = packed[i].view(layout)[0].N_Minv
+        trace = 0.0
+        for j in range(P.shape[0]):
+            trace += P[j, j]
+        if d_null * trace > fastest:  # the trace bounds λmax of P ⪰ 0
+            rate = d_null * largest_eigenvalue(P)
+            if rate > fastest:
+                fastest = rate
+    return fastest
 
 
 @kernel

@@ -85,13 +85,14 @@ import numpy as np
 
 from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
-from .base import Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
+from .base import Command, Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
 from .jit import kernel
 from .linalg import a_bt, cholesky, dot, mat_mat, mat_vec
+from .observer import MomentumObserver, filter_gain, observe
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
 from .qp import PROJECTION_TOL, QpSolution, QpSolver, projected, whiten
-from .reference import Goal, ReferenceState, nominal_input
+from .reference import Goal, ReferenceState, integrate_kernel, nominal_input, reference_input_kernel
 from .robot import Terms
 from .sampling import sampled_damping, sampled_null_damping
 
@@ -114,7 +115,7 @@ class TaskQP(Controller):
     def __init__(self, joint_lower: np.ndarray, joint_upper: np.ndarray, recovery_posture: np.ndarray,
                  control_period: float, actuator_limits: np.ndarray | None = None, torque_rows: bool = False,
                  solver: QpSolver | None = None) -> None:  # fmt: skip
-        nv = len(recovery_posture)
+        self.nv = nv = len(recovery_posture)
         self.solver = solver or QpSolver()
         # The motors' torque limits (N·m): the barriers' demands are capped at what they can deliver; None: unlimited.
         self.actuator_limits = np.full(nv, np.inf) if actuator_limits is None else np.array(actuator_limits, float)
@@ -126,6 +127,8 @@ class TaskQP(Controller):
         self.upper = np.array(joint_upper, dtype=float)
         self.recovery_posture = np.array(recovery_posture, dtype=float)
         self._params: Params | None = None
+        self._ref_params: Params | None = None
+        self._ref_gains = np.empty(5)
         self._gains = np.empty(len(_GAINS))
         self._cap = np.empty(nv)  # barrier_torque_share × actuator_limits, set with the gains
         # Rows at most (the ECBF, both ends of every range, the speeds, the torque box, the reference's speeds,
@@ -174,6 +177,47 @@ class TaskQP(Controller):
                 return Decision(out[nv + 6 : 2 * nv + 6], out[:nv], out[nv : nv + 6], qp, V, Vdot, tau_finite, cbf,
                                 passive, capped, joints, speeds)  # fmt: skip
         return self._control_slow(terms, reference, u_nom, params, tau_ext)
+
+    def tick(self, terms: Terms, reference: ReferenceState, goal: Goal, params: Params, observer: MomentumObserver,
+             tau_applied: np.ndarray, dt: float) -> tuple[Command, np.ndarray, ReferenceState]:  # fmt: skip
+        """`Controller.tick` in one compiled call (`_tick`: the observer's update, the reference input, `_decide` and
+        the reference's integration) on the common tick, with the same result; the rest as `Controller.tick`."""
+        if self.recovering:
+            return super().tick(terms, reference, goal, params, observer, tau_applied, dt)
+        start = time.perf_counter()
+        nv = self.nv  # (terms.v would make a view, ~1 µs inside a tick)
+        out = np.empty(2 * nv + 6 + self._max_rows + _TICK_TAIL + nv)
+        r = reference
+        decided, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m = _tick(
+            terms.packed, terms.layout.dtype, r.R, r.p, r.xi, goal.R, goal.p, self._reference_gains(params),
+            self._gains_for(params), self.lower, self.upper, self.control_period, self.reference_input, self._cap,
+            self.actuator_limits, self.torque_rows, observer.previous, observer.filter.state, tau_applied, dt,
+            filter_gain(params.observer_gain, dt), observer.started, PROJECTION_TOL, ACTIVE_MULTIPLIER, out,
+        )  # fmt: skip
+        tail = out.shape[0] - _TICK_TAIL - nv
+        tau_ext = observer.updated(out[tail : tail + nv])
+        u_nom, R, p, xi = out[tail + nv : tail + nv + 6], out[tail + nv + 6 : tail + nv + 15], out[-9:-6], out[-6:]
+        if not decided:
+            command = self._command(start, terms, reference, params,
+                                    self._control_slow(terms, reference, u_nom, params, tau_ext))  # fmt: skip
+            return command, tau_ext, reference.integrate(command.u_r, dt)
+        n = nv + 6 if self.reference_input else nv
+        qp = QpSolution(out[:n], "solved", True, 0.0, out[2 * nv + 6 : 2 * nv + 6 + m], time.perf_counter())
+        command = self._command(start, terms, reference, params,
+                                Decision(out[nv + 6 : 2 * nv + 6], out[:nv], out[nv : nv + 6], qp, V, Vdot, tau_finite,
+                                         cbf, passive, capped, joints, speeds))  # fmt: skip
+        if command.fallback:  # τ was not finite: the fallback's u_r drives the reference
+            return command, tau_ext, reference.integrate(command.u_r, dt)
+        return command, tau_ext, ReferenceState(R.reshape(3, 3), p, xi)
+
+    def _reference_gains(self, params: Params) -> np.ndarray:
+        """K_P^ref, K_D^ref and the reference's speed limits (`reference_input`), rebuilt only when the parameters
+        change."""
+        if params is not self._ref_params:
+            self._ref_params = params
+            self._ref_gains = np.array([params.kp_ref, params.kd_ref, params.ref_max_speed, params.ref_max_rate,
+                                        params.ref_speed_gain])  # fmt: skip
+        return self._ref_gains
 
     def _control_slow(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                       tau_ext: np.ndarray) -> Decision:  # fmt: skip
@@ -333,6 +377,36 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
     out[nv + 6 : 2 * nv + 6] = tau
     out[2 * nv + 6 : 2 * nv + 6 + m] = duals
     return True, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m
+
+
+_TICK_TAIL = 6 + 9 + 3 + 6  # `_tick` writes u_nom, then the next reference's R, p and ξ, after τ̂_ext at out's end
+
+
+@kernel
+def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, ref_gains, gains, lower, upper, dt, reference_input,  # noqa: ANN001, ANN202
+          tau_cap, tau_max, torque_rows, previous, observer_state, tau_applied, tick_dt, observer_k, started, tol,
+          active, out):  # noqa: ANN001, ANN202
+    """`TaskQP.tick` in one call: the observer's update (`observer.observe`, in place on its state), the reference
+    input (`reference_input_kernel`), `_decide` and, where it decided, the reference integrated over `tick_dt`
+    with its u_r. Writes τ̂_ext, u_nom and the next reference's R, p, ξ at the end of `out` (`_TICK_TAIL`, after
+    `_decide`'s part) and returns `_decide`'s figures; nothing of the reference where it did not decide."""
+    nv = tau_applied.shape[0]
+    tail = out.shape[0] - _TICK_TAIL - nv
+    tau_ext = observe(packed, layout, previous, tau_applied, observer_state, tick_dt, observer_k, started)
+    kp, kd, max_speed, max_rate, gain = ref_gains[0], ref_gains[1], ref_gains[2], ref_gains[3], ref_gains[4]
+    u_nom = reference_input_kernel(ref_R, ref_p, ref_xi, goal_R, goal_p, kp, kd, max_speed, max_rate, gain)
+    out[tail : tail + nv] = tau_ext
+    out[tail + nv : tail + nv + 6] = u_nom
+    figures = _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt, reference_input, tau_ext,
+                      tau_cap, tau_max, torque_rows, tol, active, out)  # fmt: skip
+    if figures[0]:
+        R, p, xi = integrate_kernel(ref_R, ref_p, ref_xi, out[nv : nv + 6], tick_dt)
+        for i in range(3):
+            for j in range(3):
+                out[tail + nv + 6 + 3 * i + j] = R[i, j]
+        out[tail + nv + 15 : tail + nv + 18] = p
+        out[tail + nv + 18 : tail + nv + 24] = xi
+    return figures
 
 
 @kernel

@@ -10,7 +10,9 @@ import pytest
 
 from controllers import (
     CONTROLLER_NAMES,
+    Controller,
     Goal,
+    MomentumObserver,
     Params,
     ReferenceState,
     RobotModel,
@@ -96,6 +98,43 @@ def test_the_one_call_tick_decides_as_the_step_by_step_path(robot: RobotModel, p
         np.testing.assert_array_equal(fast.qp.duals, slow.qp.duals)
         assert fast[4:] == slow[4:]  # V, V̇ and every flag
     assert decided >= 0.8 * len(paper_states)
+
+
+@pytest.mark.parametrize("name", ["standard_qp", "proposed"])
+@pytest.mark.parametrize("torque_rows", [False, True])
+def test_the_fused_tick_is_the_loop_step_by_step(robot: RobotModel, paper_states: list, name: str,
+                                                torque_rows: bool) -> None:  # fmt: skip
+    """`TaskQP.tick` (the observer's update, the reference input, the step and the reference's integration in one
+    compiled call) gives exactly what `Controller.tick` gives calling them one by one: the command, τ̂_ext, the
+    next reference and the observer's state, on states where rows bind, with torques applied that the model does
+    not explain (a push, as the observer reads it)."""
+    model = robot.model
+    limits = np.array([39.0] * 4 + [9.0] * 3)
+    ctrl = make_controller(name, Q0_PAPER, joint_limits=(model.lowerPositionLimit, model.upperPositionLimit),
+                           actuator_limits=limits, torque_rows=torque_rows)  # fmt: skip
+    rng = np.random.default_rng(9)
+    dt = 1e-3
+    for s in paper_states:
+        before = robot.terms(s.q - 1e-3 * s.v, s.v + rng.normal(0.0, 0.05, 7))  # the observer's previous tick
+        t = robot.terms(s.q, s.v)
+        applied = t.nle + t.J.T @ np.r_[rng.normal(0.0, 30.0, 3), np.zeros(3)]
+        fused, stepwise = MomentumObserver(7), MomentumObserver(7)
+        for observer in (fused, stepwise):
+            observer.update(before, applied, dt, PARAMS.observer_gain)
+        a, b = ctrl.tick(t, s.reference, s.goal, PARAMS, fused, applied, dt), Controller.tick(
+            ctrl, t, s.reference, s.goal, PARAMS, stepwise, applied, dt)  # fmt: skip
+        (cmd_a, tau_a, ref_a), (cmd_b, tau_b, ref_b) = a, b
+        for field in ("tau", "qdd", "u_r"):
+            np.testing.assert_array_equal(getattr(cmd_a, field), getattr(cmd_b, field))
+        timing = {"build_time_s", "solve_time_s"}
+        assert {k: v for k, v in cmd_a._asdict().items() if k not in timing | {"tau", "qdd", "u_r"}} == {
+            k: v for k, v in cmd_b._asdict().items() if k not in timing | {"tau", "qdd", "u_r"}}
+        np.testing.assert_array_equal(tau_a, tau_b)
+        for x, y in zip(ref_a, ref_b):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(fused.previous, stepwise.previous)
+        np.testing.assert_array_equal(fused.filter.state, stepwise.filter.state)
+        np.testing.assert_array_equal(fused.estimate, stepwise.estimate)
 
 
 @pytest.mark.parametrize("q, v", NONSINGULAR)

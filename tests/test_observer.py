@@ -110,3 +110,31 @@ def test_many_ticks_force_distances_are_each_ticks(robot) -> None:  # noqa: ANN0
     np.testing.assert_array_equal(distances, [tool_force_distance(t, a, b) for t, a, b in zip(terms, tau_a, tau_b)])
     zero = tool_force_distances(np.stack([t.packed for t in terms]), robot.layout, tau_a, np.zeros_like(tau_a))
     np.testing.assert_allclose(zero, np.linalg.norm(forces, axis=1), rtol=1e-9)
+
+
+def test_a_runs_force_error_is_the_ideal_observer_stepped_tick_by_tick() -> None:
+    """A run's `max_external_force_estimate_error` (RunStats folds chunks of ticks, the ideal observer of each
+    chunk's last tick waiting for the next chunk) equals the error computed tick by tick: the observer's own
+    filter fed M (v_next − v)/dt + C v + g − τ_applied, compared with the estimate at the tool. Folded at uneven
+    points, under a push and a payload at 500 Hz, and with the plant's torque limits clipping τ."""
+    from app.studies.experiment import RunStats
+
+    session = Session(get_scenario("paper"), controller_name="proposed", control_rate=500.0,
+                      plant=PlantOptions(payload_kg=1.5, torque_limits="gen3"))  # fmt: skip
+    session.request(push=np.array([0.0, 40.0, -30.0]), push_duration=0.3)
+    ticks = [session.tick() for _ in range(700)]
+    assert any(tick.saturated for tick in ticks)
+    dt, ideal = session.dt, DisturbanceFilter(7)
+    errors = [tool_force_distance(ticks[0].terms, ticks[0].tau_ext_estimate, np.zeros(7))]
+    for tick, after in zip(ticks, ticks[1:]):
+        sample = tick.terms.M @ ((after.v - tick.v) / dt) + tick.terms.nle - tick.tau_applied
+        ideal.step(sample, dt, session.params.observer_gain)
+        errors.append(tool_force_distance(after.terms, after.tau_ext_estimate, ideal.prediction))
+    stats = RunStats()
+    for i, tick in enumerate(ticks):
+        stats.add(tick, session.params.epsilon)
+        if i in (0, 1, 57, 58, 300, 301, 302):
+            stats.fold()
+    stats.fold()
+    assert stats.max_force_error == pytest.approx(max(errors), rel=1e-9)
+    assert max(errors) > 1.0  # the push and the payload's onset are estimated with a lag: there is an error to find

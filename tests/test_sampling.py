@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers import Params, RobotModel
-from controllers.sampling import sampled_null_damping, sampling_margin, sampling_margins
+from controllers.sampling import min_sampling_margin, sampled_null_damping, sampling_margin
 
 # The wrist held straight (q₆ ≈ 0: joints 5 and 7 coaxial), where a 150 N drag sent the arm to 646 rad/s at
 # 500 Hz, and a bent-wrist posture near q₀.
@@ -52,10 +52,14 @@ def test_the_sampling_margin_is_set_by_the_fastest_mode_task_or_self_motion(robo
         assert np.isclose(sampling_margin(t, params, dt), 2.0 / (dt * max(task, null)), rtol=1e-8)
 
 
-def test_many_states_margins_are_each_states_margin(robot: RobotModel) -> None:
-    """`sampling_margins` (a run's statistics fold a chunk of ticks in one call) equals `sampling_margin` per state."""
+def test_the_least_margin_of_many_states_is_the_least_states_margin(robot: RobotModel) -> None:
+    """`min_sampling_margin` (a run's statistics fold a chunk of ticks in one call, with the eigenvalues of a few
+    states only) equals the least `sampling_margin` of the states, bit for bit: along a run's slowly changing
+    states, on scattered ones, and where the self-motion (the straight wrist) is the fastest mode."""
     params, dt = Params(), 1.0 / 333.0
     rng = np.random.default_rng(4)
-    terms = [robot.terms(q, rng.normal(0.0, 0.5, 7)) for q in (STRAIGHT, BENT, *rng.uniform(-2.0, 2.0, (6, 7)))]
-    margins = sampling_margins(np.stack([t.packed for t in terms]), robot.layout, params, dt)
-    np.testing.assert_array_equal(margins, [sampling_margin(t, params, dt) for t in terms])
+    path = [BENT + 0.01 * k * rng.normal(0.0, 1.0, 7) for k in range(40)]
+    for qs in (path, rng.uniform(-2.0, 2.0, (40, 7)), [STRAIGHT, BENT, *path[:5]]):
+        terms = [robot.terms(q, rng.normal(0.0, 0.5, 7)) for q in qs]
+        margins = [sampling_margin(t, params, dt) for t in terms]
+        assert min_sampling_margin(np.stack([t.packed for t in terms]), robot.layout, params, dt) == min(margins)

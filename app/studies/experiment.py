@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.observer import tool_force_distances
-from controllers.sampling import sampling_margins
+from controllers.observer import DisturbanceFilter, tool_force_distances
+from controllers.robot import TermsLayout
+from controllers.sampling import min_sampling_margin
 
 from ..world.drag import MAX_FORCE_N, Spring
 from ..world.ledger import ENERGY_FLOOR_J
@@ -100,6 +101,8 @@ class RunStats:
     max_kinetic_energy: float = 0.0  # ½ vᵀ M v, J
     max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
     step_times_s: list[np.ndarray] = field(default_factory=list)  # per tick, in chunks
+    _ideal: DisturbanceFilter | None = None  # the ideal observer of the force error (`_fold_force_error`)
+    _ideal_pending: Tick | None = None  # the last folded tick, stepped once the next tick's v is known
     mus: list[np.ndarray] = field(default_factory=list)  # μ per tick, in chunks, for the recovery figures
     _ticks: list[tuple[Tick, float]] = field(default_factory=list)  # (tick, ε) not folded yet
 
@@ -146,7 +149,7 @@ class RunStats:
 
     def _fold_states(self, ticks: list[Tick]) -> None:
         """The figures of the ticks' states: joint speed and kinetic energy (from `Terms`), the sampling margin
-        and the estimate's force error (one compiled call each over the chunk, per run of equal settings)."""
+        (one compiled call per run of equal settings) and the estimate's force error (`_fold_force_error`)."""
         layout = ticks[0].terms.layout
         packed = np.stack([tick.terms.packed for tick in ticks])
         self.max_joint_speed = _fmax(self.max_joint_speed, packed[:, layout.slices["max_speed"][0]])
@@ -155,15 +158,41 @@ class RunStats:
         for _, group in itertools.groupby(ticks, key=lambda tick: (id(tick.params), tick.dt)):
             first, stop = next(group), start + 1 + sum(1 for _ in group)
             if first.params is not None:
-                margins = sampling_margins(packed[start:stop], layout, first.params, first.dt)
-                self.min_sampling_margin = _fmin(self.min_sampling_margin, margins)
+                margin = min_sampling_margin(packed[start:stop], layout, first.params, first.dt)
+                self.min_sampling_margin = _fmin(self.min_sampling_margin, np.array([margin]))
             start = stop
-        seen = [i for i, tick in enumerate(ticks) if tick.tau_ext_estimate is not None and tick.tau_ext_ideal is not None]
-        if seen:
-            estimates = np.stack([ticks[i].tau_ext_estimate for i in seen])
-            ideals = np.stack([ticks[i].tau_ext_ideal for i in seen])
-            self.max_force_error = _fmax(self.max_force_error, tool_force_distances(packed[seen], layout, estimates,
-                                                                                    ideals))  # fmt: skip
+        self._fold_force_error(ticks, packed, layout)
+
+    def _fold_force_error(self, ticks: list[Tick], packed: np.ndarray, layout: TermsLayout) -> None:
+        """The observer's tool-force error against an ideal observer: its own filter fed the plant's true unmodelled
+        torque M (v_next − v)/dt + C v + g − τ_applied of each tick. That needs the next tick's v, so a chunk's last
+        tick is stepped with the next chunk (a run's last tick never is: no later estimate is compared)."""
+        if self._ideal is None:
+            self._ideal = DisturbanceFilter(ticks[0].terms.v.shape[0])
+        pending, self._ideal_pending = self._ideal_pending, ticks[-1]
+        v = np.ascontiguousarray(packed[:, slice(*layout.slices["v"][:2])])
+        if pending is None:  # the run's first chunk: its first tick reads the filter's start
+            first = self._ideal.prediction[None].copy()
+        else:
+            first = self._step_ideal(pending.terms.packed[None], layout, v[:1], [pending])
+        # Only a run's last tick can lack `tau_applied` (it diverged), and it is never stepped.
+        ideals = np.concatenate((first, self._step_ideal(packed[:-1], layout, v[1:], ticks[:-1])))
+        seen = [i for i, tick in enumerate(ticks) if tick.tau_ext_estimate is not None]
+        if len(seen) == len(ticks):
+            estimates, rows = np.stack([tick.tau_ext_estimate for tick in ticks]), packed
+        elif seen:
+            estimates, rows, ideals = np.stack([ticks[i].tau_ext_estimate for i in seen]), packed[seen], ideals[seen]
+        else:
+            return
+        self.max_force_error = _fmax(self.max_force_error, tool_force_distances(rows, layout, estimates, ideals))
+
+    def _step_ideal(self, packed: np.ndarray, layout: TermsLayout, v_next: np.ndarray, ticks: list[Tick]) -> np.ndarray:
+        """The ideal observer stepped over `ticks` (their `Terms` rows `packed`, their end velocities `v_next`)."""
+        if not ticks:
+            return np.zeros((0, v_next.shape[1]))
+        return self._ideal.steps_unmodelled(packed, layout, v_next, np.stack([tick.tau_applied for tick in ticks]),
+                                            np.array([tick.dt for tick in ticks]),
+                                            np.array([tick.params.observer_gain for tick in ticks]))  # fmt: skip
 
     def recovery(self, dt: float, epsilon: float, windows: Sequence[tuple[float, float]]) -> dict:
         """μ after disturbances: `mu_settled_after_s`, the earliest time from which μ ≥ MU_RECOVERED ε on every

@@ -28,10 +28,10 @@ from controllers import (
     Terms,
     check_controller,
     make_controller,
-    reference_input,
 )  # fmt: skip
 from controllers.base import Controller
-from controllers.observer import DisturbanceFilter, tool_force, tool_force_distance
+from controllers.linalg import dot
+from controllers.observer import tool_force
 from controllers.sampling import sampling_margin
 
 from .drag import Spring
@@ -86,8 +86,8 @@ class Tick(NamedTuple):
     passivity_margin: float = 0.0  # L = V − V(t₀) − S, J
     saturated: bool = False  # a plant torque limit clipped τ during the tick
     tau_ext_estimate: np.ndarray | None = None  # (nv,) the observer's τ̂_ext at the tick's start, N·m (controllers/observer.py)
-    tau_ext_ideal: np.ndarray | None = None  # (nv,) what an ideal observer would read: the plant's true unmodelled torque
-    # (M q̈ + C v + g − τ over the past ticks, from the plant's own motion) through the observer's own filter
+    tau_applied: np.ndarray | None = None  # (nv,) the torque the motors delivered over the tick (τ within the plant's
+    # limits), N·m; None if the plant was not stepped (a diverged torque)
     params: Params | None = None  # the parameters the tick ran with
     dt: float = math.nan  # its control period, s
 
@@ -103,13 +103,6 @@ class Tick(NamedTuple):
         if self.tau_ext_estimate is None:
             return np.zeros(3)
         return tool_force(self.terms, self.tau_ext_estimate)
-
-    @property
-    def external_force_estimate_error(self) -> float:
-        """‖J̄ᵀ(τ̂ − τ̄)‖ (linear part, N) with τ̄ = `tau_ext_ideal`: the estimate's error beyond its designed lag."""
-        if self.tau_ext_estimate is None or self.tau_ext_ideal is None:
-            return 0.0
-        return tool_force_distance(self.terms, self.tau_ext_estimate, self.tau_ext_ideal)
 
     @property
     def q(self) -> np.ndarray:
@@ -191,7 +184,6 @@ class Session:
                        tool_site=self.description.tool_site, plant=self.plant)  # fmt: skip
         self.ledger = PassivityLedger()
         self.observer = MomentumObserver(self.robot.nv)
-        self._ideal = DisturbanceFilter(self.robot.nv)  # the observer's filter fed with the plant's true τ_ext
         self._next_plant: PlantOptions | None = None
         self._dead_grab = -1  # a grab that a reset ended: its later target updates are ignored
         if self.goal is None:
@@ -293,11 +285,11 @@ class Session:
             self.plant, self._next_plant = self._next_plant, None
             self.sim.set_plant(self.plant)
         self.sim.reset(s.q0)
+        self._state: tuple[np.ndarray, np.ndarray] | None = None  # (q, v) read at the last tick's end
         self.ledger.restart()
         self.observer.reset()
         for controller in self._controllers.values():
             controller.reset()
-        self._ideal.reset()
         if s.reference_position is None:
             pose = self.robot.tool_pose(s.q0)
             self.reference = ReferenceState.at_rest(pose.rotation, pose.translation)
@@ -309,11 +301,11 @@ class Session:
         self.disturbed_until = -math.inf  # simulated time until which a disturbance excuses fast joints
 
     def controller(self, name: str) -> Controller:
-        """The (cached) controller instance called `name`. A new one takes one discarded step at the current
-        state (reference input and integration included), so that loading compiled kernels does not land in
-        the first timed tick."""
+        """The (cached) controller instance called `name`. A new one takes discarded ticks at the current state
+        (`Controller.tick`: observer, reference input and integration included), so that loading compiled kernels
+        does not land in the first timed tick."""
         if name not in self._controllers:
-            robot = self.robot.model
+            robot, scratch = self.robot.model, MomentumObserver(self.robot.nv)  # the loop's observer is not touched
             controller = self._controllers[name] = make_controller(
                 name, self.scenario.q0, joint_limits=(robot.lowerPositionLimit, robot.upperPositionLimit),
                 recovery_posture=self.description.recovery_posture, control_period=self.dt,
@@ -321,9 +313,8 @@ class Session:
             )
             q, v = self.sim.state()
             terms = self.robot.terms(q, v + 1e-3)  # moving, so every branch of the kernels is loaded
-            u_nom = reference_input(self.reference, self.goal, self.params)
-            self.reference.integrate(controller.step(terms, self.reference, u_nom, self.params, np.zeros(len(q))).u_r,
-                                     self.dt)  # fmt: skip
+            for _ in range(2):  # the observer's first update only records the state; the second estimates
+                controller.tick(terms, self.reference, self.goal, self.params, scratch, np.zeros(len(q)), self.dt)
             controller.reset()
         return self._controllers[name]
 
@@ -336,39 +327,39 @@ class Session:
         self._apply_requests()
         controller = self._controllers.get(self.controller_name) or self.controller(self.controller_name)
         sim, dt, ref, goal, params = self.sim, self.dt, self.reference, self.goal, self.params
-        q, v = sim.state()
+        q, v = self._state or sim.state()  # only a reset moves the arm between ticks, and it clears this
         start = time.perf_counter()
         terms = self.robot.terms(q, v)
         terms_done = time.perf_counter()
-        tau_ext = self.observer.update(terms, sim.applied, dt, params.observer_gain)  # applied: over the last tick
-        command = controller.step(terms, ref, reference_input(ref, goal, params), params, tau_ext)
+        # The observer takes the torque applied over the last tick; the reference for the next one comes along.
+        command, tau_ext, ref_next = controller.tick(terms, ref, goal, params, self.observer, sim.applied, dt)
         done = time.perf_counter()
-        tau_ext_ideal = self._ideal.prediction
         ledger = self.ledger.observe(command.V)
         tau = command.tau
-        # Euclidean norms; `not (x <= limit)` is also true for NaN, so one comparison covers non-finite values.
-        divergence = None if tau.dot(tau) <= MAX_TORQUE**2 else "torque"
-        joint_limit, instability, saturated = False, None, False
+        # Euclidean norms (compiled: numpy's dot costs ~1 µs a call); `not (x <= limit)` is also true for NaN, so one
+        # comparison covers non-finite values.
+        divergence = None if dot(tau, tau) <= MAX_TORQUE**2 else "torque"
+        joint_limit, instability, saturated, applied = False, None, False, None
         disturbed = self.time + dt <= self.disturbed_until
         if divergence is None:
             saturated = sim.set_torque(tau)
+            applied = sim.applied
             joint_limit = sim.step(self.substeps)
             instability = sim.instability()
-            self.reference = ref.integrate(command.u_r, dt)
+            self.reference = ref_next
             self.ledger.supply(terms, ref.xi, self.reference.xi, sim.external, sim.timestep)
-            q_next, v_next = sim.state()
-            self._ideal.step_unmodelled(terms, v_next, sim.applied, dt, params.observer_gain)
+            self._state = q_next, v_next = sim.state()
             xi_r = self.reference.xi
             speed_limit = MAX_TRANSIENT_SPEED if disturbed else MAX_JOINT_SPEED
             if instability is not None:
                 divergence = f"mujoco: {instability}"
-            elif not (math.isfinite(q_next.dot(q_next)) and math.isfinite(xi_r.dot(xi_r))):
+            elif not (math.isfinite(dot(q_next, q_next)) and math.isfinite(dot(xi_r, xi_r))):
                 divergence = "non-finite state"
-            elif not v_next.dot(v_next) <= speed_limit**2:
+            elif not dot(v_next, v_next) <= speed_limit**2:
                 divergence = "joint speed"
         # Positional, in Tick's field order (keywords cost ~1 µs more a tick).
         tick = Tick(self.time, terms, ref, goal, command, divergence is not None, terms_done - start, done - start,
                     joint_limit, disturbed, instability, divergence, ledger.supplied, ledger.margin, saturated, tau_ext,
-                    tau_ext_ideal, params, dt)  # fmt: skip
+                    applied, params, dt)  # fmt: skip
         self.time += dt
         return tick

@@ -69,6 +69,8 @@ class Sim:
             self.model.opt.timestep = timestep
         self.data = mujoco.MjData(self.model)
         self.timestep = float(self.model.opt.timestep)  # s; fixed from here on (a read of `opt` costs ~1.4 µs)
+        if not _can_collide(self.model):  # then MuJoCo's collision pass finds nothing, at ~1 µs a step: skip it
+            self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         self._warnings = self.data.warning.number  # a live view of every warning's count (one read a tick)
         self.map = joint_mapping(self.model, joint_names)
         self.plant_config = PlantConfigurator(self.model, self.map.dof, self.map.actuator, tool_site)
@@ -238,6 +240,14 @@ class Sim:
 
 _INSTABILITY = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 _BADQACC, _BADQVEL, _BADQPOS = (int(kind) for kind in _INSTABILITY)
+
+
+def _can_collide(model: mujoco.MjModel) -> bool:
+    """Whether any contact can arise: explicit contact pairs, or a geom whose contype meets another's conaffinity."""
+    if model.npair > 0:
+        return True
+    contype, conaffinity = model.geom_contype, model.geom_conaffinity
+    return any(int(contype[i]) & int(conaffinity[j]) for i in range(model.ngeom) for j in range(model.ngeom) if i != j)
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
