@@ -1,9 +1,9 @@
 """The controller's model of the arm: pinocchio built from the MJCF, one `Terms` snapshot per tick.
 
 Everything a controller needs at (q, v) is computed once in `RobotModel.terms` and handed over as one
-record, so the controllers never call pinocchio themselves. Four pinocchio calls fill one `pin.Data`
-(M, g, C with the joints' world Jacobians and their rate, the tool's placement); one compiled kernel
-(`_task_space`) derives the rest: the tool's Jacobian, its rate and its kinematic Hessian and that
+record, so the controllers never call pinocchio themselves. Three pinocchio calls fill one `pin.Data`
+(M, g, C with the joints' world Jacobians and their rate and placements); one compiled kernel
+(`_task_space`) derives the rest: the tool's placement, its Jacobian, its rate and its kinematic Hessian and that
 Hessian's rate (from the joints' motion subspaces), the task-space inertia, and the manipulability with
 its gradient and the gradient's rate. At 7 joints numpy's and pinocchio's per-call overhead (~0.5–2 µs a
 call) would dominate arithmetic this small.
@@ -159,11 +159,13 @@ class RobotModel:
         self._data = model.createData()  # the tick's pass
         self._data_query = model.createData()  # tool_pose and manipulability, kept apart from the tick
         self.layout = TermsLayout(self.nv)
-        chain = _chain_masks(model, model.frames[self._fid].parentJoint)
-        d, tool = self._data, self._data.oMf[self._fid]
+        frame = model.frames[self._fid]
+        chain = _chain_masks(model, frame.parentJoint)
+        d, joint = self._data, self._data.oMi[frame.parentJoint]
         # The kernel's inputs besides (q, v): views of the Data members it reads (pinocchio updates them in
-        # place, so no getter per tick) and the chain masks.
-        self._kernel_inputs = (d.M, d.C, d.g, d.J, d.dJ, tool.rotation, tool.translation, *chain)
+        # place, so no getter per tick), the tool frame's fixed placement on its joint, and the chain masks.
+        self._kernel_inputs = (d.M, d.C, d.g, d.J, d.dJ, joint.rotation, joint.translation,
+                               frame.placement.rotation.copy(), frame.placement.translation.copy(), *chain)  # fmt: skip
 
     @classmethod
     def from_mjcf(cls, path: str | Path, tool_frame: str = "tool") -> RobotModel:
@@ -193,14 +195,14 @@ class RobotModel:
         """Every pinocchio call one tick needs (the benchmark's floor times exactly this).
 
         Fills the tick's Data: M's upper triangle (crba), g, then C with the joints' world Jacobians J and
-        their rate dJ (computeCoriolisMatrix, which also places the joints), and the tool's placement. The
-        kernel derives everything else from these, the tool's kinematic Hessian and its rate included.
+        their rate dJ (computeCoriolisMatrix, which also places the joints). The kernel derives everything else
+        from these: the tool's placement from its joint's (pinocchio's updateFramePlacement, the same products),
+        the tool's kinematic Hessian and its rate.
         """
         m, d = self.model, self._data
         pin.crba(m, d, q)
         pin.computeGeneralizedGravity(m, d, q)
         pin.computeCoriolisMatrix(m, d, q, v)
-        pin.updateFramePlacement(m, d, self._fid)
 
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """Tool pose at q (forward kinematics only)."""
@@ -328,15 +330,18 @@ def _manipulability(J, Jdot, H, H_dot, v):  # noqa: ANN001, ANN202
 
 
 @kernel
-def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R, p, in_chain, ancestor):  # noqa: ANN001, ANN201
+def _task_space(out, layout, q, v, M_upper, C, g, S, dS, R_joint, p_joint, R_frame, p_frame, in_chain, ancestor):  # noqa: ANN001, ANN201
     """Fill the `Terms` buffer `out` (viewed as one record of the `layout` dtype) from q, v and pinocchio's
-    M (upper triangle), C, g, the joints' world Jacobians S and their rate Ṡ, and the tool's R and p: the tool's
-    J, J̇ (`_tool_derivatives`), nle = C v + g, M⁻¹ (Cholesky), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ,
+    M (upper triangle), C, g, the joints' world Jacobians S and their rate Ṡ, and the tool joint's placement
+    (R_joint, p_joint) with the tool frame's on it (R_frame, p_frame): the tool's R = R_joint R_frame and
+    p = R_joint p_frame + p_joint, J, J̇ (`_tool_derivatives`), nle = C v + g, M⁻¹ (Cholesky), Λ, Λ⁻¹ = J M⁻¹ Jᵀ, J̄ = M⁻¹ Jᵀ Λ,
     Q = J M⁻¹ C − J̇, singular, ξ = J v, J̇ v, μ, ∂μ/∂q and its rate (`_manipulability`), μ̇ and J̇_μ v, the
     kinetic energy and the largest joint speed. False, and nothing filled, if q or v is not finite."""
     if not (np.isfinite(q).all() and np.isfinite(v).all()):
         return False
     t = out.view(layout)[0]
+    R = mat_mat(R_joint, R_frame)
+    p = mat_vec(R_joint, p_frame) + p_joint
     J, Jdot, H, H_dot = _tool_derivatives(S, dS, p, v, in_chain, ancestor)
     t.q[:] = q
     t.v[:] = v
