@@ -251,6 +251,12 @@ def _add(*vectors: tuple) -> tuple:
 
 
 @kernel
+def _at(vec: np.ndarray, kind: int, i: int) -> tuple:
+    """vec[kind, i] as a tuple of 3 (registers)."""
+    return vec[kind, i, 0], vec[kind, i, 1], vec[kind, i, 2]
+
+
+@kernel
 def _tool_derivatives(S, dS, p, v, in_chain, ancestor):  # noqa: ANN001, ANN202
     """The tool's J, J̇ (6, n), and its kinematic Hessian and that Hessian's rate, H[i, k] = ∂J[:, i]/∂q_k and Ḣ
     (n, n, 6), world-aligned at the tool point p, from the joints' motion subspaces S (pinocchio's data.J:
@@ -263,32 +269,45 @@ def _tool_derivatives(S, dS, p, v, in_chain, ancestor):  # noqa: ANN001, ANN202
     """
     n = S.shape[1]
     P = (p[0], p[1], p[2])
-    lin = [(S[0, i], S[1, i], S[2, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
-    ang = [(S[3, i], S[4, i], S[5, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
-    dlin = [(dS[0, i], dS[1, i], dS[2, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
-    dang = [(dS[3, i], dS[4, i], dS[5, i]) if in_chain[i] > 0.0 else (0.0, 0.0, 0.0) for i in range(n)]
-    J_lin = [_add(lin[i], _cross(ang[i], P)) for i in range(n)]
+    # Per joint column, as 3-vectors (rows of one array: typed lists would cost a few allocations each): the
+    # motion subspace's linear and angular parts and their rates (zero off the tool's chain), then J_lin and J̇_lin.
+    vec = np.zeros((6, n, 3))
+    LIN, ANG, DLIN, DANG, JLIN, JDOT = 0, 1, 2, 3, 4, 5
+    for i in range(n):
+        if in_chain[i] > 0.0:
+            for a in range(3):
+                vec[LIN, i, a], vec[ANG, i, a] = S[a, i], S[3 + a, i]
+                vec[DLIN, i, a], vec[DANG, i, a] = dS[a, i], dS[3 + a, i]
+        j_lin = _add(_at(vec, LIN, i), _cross(_at(vec, ANG, i), P))
+        for a in range(3):
+            vec[JLIN, i, a] = j_lin[a]
     P_dot = (0.0, 0.0, 0.0)  # ṗ = J_lin v
     for i in range(n):
-        P_dot = _add(P_dot, (J_lin[i][0] * v[i], J_lin[i][1] * v[i], J_lin[i][2] * v[i]))
-    Jdot_lin = [_add(dlin[i], _cross(dang[i], P), _cross(ang[i], P_dot)) for i in range(n)]
+        P_dot = _add(P_dot, (vec[JLIN, i, 0] * v[i], vec[JLIN, i, 1] * v[i], vec[JLIN, i, 2] * v[i]))
+    for i in range(n):
+        jdot_lin = _add(_at(vec, DLIN, i), _cross(_at(vec, DANG, i), P), _cross(_at(vec, ANG, i), P_dot))
+        for a in range(3):
+            vec[JDOT, i, a] = jdot_lin[a]
     J, Jdot = np.zeros((6, n)), np.zeros((6, n))
     H, H_dot = np.zeros((n, n, 6)), np.zeros((n, n, 6))
     for i in range(n):
         for a in range(3):
-            J[a, i], J[3 + a, i] = J_lin[i][a], ang[i][a]
-            Jdot[a, i], Jdot[3 + a, i] = Jdot_lin[i][a], dang[i][a]
+            J[a, i], J[3 + a, i] = vec[JLIN, i, a], vec[ANG, i, a]
+            Jdot[a, i], Jdot[3 + a, i] = vec[JDOT, i, a], vec[DANG, i, a]
         if in_chain[i] == 0.0:
             continue
+        lin_i, ang_i, dlin_i, dang_i = _at(vec, LIN, i), _at(vec, ANG, i), _at(vec, DLIN, i), _at(vec, DANG, i)
         for k in range(n):
-            h = _cross(ang[i], J_lin[k])  # ω_i × ∂p/∂q_k
-            h_dot = _add(_cross(dang[i], J_lin[k]), _cross(ang[i], Jdot_lin[k]))
+            J_lin_k, Jdot_lin_k = _at(vec, JLIN, k), _at(vec, JDOT, k)
+            h = _cross(ang_i, J_lin_k)  # ω_i × ∂p/∂q_k
+            h_dot = _add(_cross(dang_i, J_lin_k), _cross(ang_i, Jdot_lin_k))
             if ancestor[k, i] > 0.0:  # ∂S_i/∂q_k and its rate, shifted to p
-                h_ang = _cross(ang[k], ang[i])
-                h_dot_ang = _add(_cross(dang[k], ang[i]), _cross(ang[k], dang[i]))
-                h = _add(h, _cross(ang[k], lin[i]), _cross(lin[k], ang[i]), _cross(h_ang, P))
-                h_dot = _add(h_dot, _cross(dang[k], lin[i]), _cross(dlin[k], ang[i]), _cross(ang[k], dlin[i]),
-                             _cross(lin[k], dang[i]), _cross(h_dot_ang, P), _cross(h_ang, P_dot))  # fmt: skip
+                lin_k, ang_k, dlin_k, dang_k = _at(vec, LIN, k), _at(vec, ANG, k), _at(vec, DLIN, k), _at(vec, DANG, k)
+                h_ang = _cross(ang_k, ang_i)
+                h_dot_ang = _add(_cross(dang_k, ang_i), _cross(ang_k, dang_i))
+                h = _add(h, _cross(ang_k, lin_i), _cross(lin_k, ang_i), _cross(h_ang, P))
+                h_dot = _add(h_dot, _cross(dang_k, lin_i), _cross(dlin_k, ang_i), _cross(ang_k, dlin_i),
+                             _cross(lin_k, dang_i), _cross(h_dot_ang, P), _cross(h_ang, P_dot))  # fmt: skip
                 for a in range(3):
                     H[i, k, 3 + a], H_dot[i, k, 3 + a] = h_ang[a], h_dot_ang[a]
             for a in range(3):
