@@ -97,14 +97,22 @@ class Controller(ABC):
         use_fallback = (qp is not None and not qp.solved) or not decision.tau_finite
         if use_fallback:
             decision = fallback(terms, reference, params, qp)
-        d, mu = decision, terms.mu
+        d = decision
+        return self._diagnosed(terms, params, d.tau, d.u_r, d.qdd, use_fallback, qp.status if qp is not None else "none",
+                               d.V, d.Vdot, d.cbf_active, d.passivity_active,
+                               qp.started_at - start if qp is not None else 0.0,
+                               qp.solve_time_s if qp is not None else 0.0, d.relaxed, d.joints_active,
+                               d.speed_active)  # fmt: skip
+
+    def _diagnosed(self, terms: Terms, params: Params, tau: np.ndarray, u_r: np.ndarray, qdd: np.ndarray,
+                   fallback: bool, qp_status: str, V: float, Vdot: float, cbf_active: bool, passivity_active: bool,
+                   build_time_s: float, solve_time_s: float, relaxed: bool, joints_active: bool,
+                   speed_active: bool) -> Command:  # fmt: skip
+        """The Command with its manipulability and barrier value (the one place a step's Command is built)."""
+        mu = terms.mu
         # Positional, in Command's field order (on this path keywords cost ~1 µs more).
-        return Command(
-            self.name, d.tau, d.u_r, d.qdd, use_fallback, qp.status if qp is not None else "none", d.V, d.Vdot, mu,
-            mu - params.epsilon,  # h, the barrier value of barrier.py
-            d.cbf_active, d.passivity_active, qp.started_at - start if qp is not None else 0.0,
-            qp.solve_time_s if qp is not None else 0.0, d.relaxed, d.joints_active, d.speed_active,
-        )  # fmt: skip
+        return Command(self.name, tau, u_r, qdd, fallback, qp_status, V, Vdot, mu, mu - params.epsilon, cbf_active,
+                       passivity_active, build_time_s, solve_time_s, relaxed, joints_active, speed_active)  # fmt: skip
 
     def reset(self) -> None:
         """Forget any state kept from earlier ticks (the arm was reset or this controller takes over)."""

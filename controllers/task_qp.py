@@ -196,19 +196,20 @@ class TaskQP(Controller):
         )  # fmt: skip
         tail = out.shape[0] - _TICK_TAIL - nv
         tau_ext = observer.updated(out[tail : tail + nv])
-        u_nom, R, p, xi = out[tail + nv : tail + nv + 6], out[tail + nv + 6 : tail + nv + 15], out[-9:-6], out[-6:]
-        if not decided:
-            command = self._command(start, terms, reference, params,
-                                    self._control_slow(terms, reference, u_nom, params, tau_ext))  # fmt: skip
-            return command, tau_ext, reference.integrate(command.u_r, dt)
-        n = nv + 6 if self.reference_input else nv
-        qp = QpSolution(out[:n], "solved", True, 0.0, out[2 * nv + 6 : 2 * nv + 6 + m], time.perf_counter())
-        command = self._command(start, terms, reference, params,
-                                Decision(out[nv + 6 : 2 * nv + 6], out[:nv], out[nv : nv + 6], qp, V, Vdot, tau_finite,
-                                         cbf, passive, capped, joints, speeds))  # fmt: skip
-        if command.fallback:  # τ was not finite: the fallback's u_r drives the reference
-            return command, tau_ext, reference.integrate(command.u_r, dt)
-        return command, tau_ext, ReferenceState(R.reshape(3, 3), p, xi)
+        if decided and tau_finite:  # the common tick: the Command straight from the buffer
+            command = self._diagnosed(terms, params, out[nv + 6 : 2 * nv + 6], out[nv : nv + 6], out[:nv], False,
+                                      "solved", V, Vdot, cbf, passive, time.perf_counter() - start, 0.0, capped,
+                                      joints, speeds)  # fmt: skip
+            return command, tau_ext, ReferenceState(out[-18:-9].reshape(3, 3), out[-9:-6], out[-6:])
+        if decided:  # τ is not finite: `_command` falls back, and the fallback's u_r drives the reference
+            n = nv + 6 if self.reference_input else nv
+            qp = QpSolution(out[:n], "solved", True, 0.0, out[2 * nv + 6 : 2 * nv + 6 + m], time.perf_counter())
+            decision = Decision(out[nv + 6 : 2 * nv + 6], out[:nv], out[nv : nv + 6], qp, V, Vdot, tau_finite, cbf,
+                                passive, capped, joints, speeds)  # fmt: skip
+        else:
+            decision = self._control_slow(terms, reference, out[tail + nv : tail + nv + 6], params, tau_ext)
+        command = self._command(start, terms, reference, params, decision)
+        return command, tau_ext, reference.integrate(command.u_r, dt)
 
     def _reference_gains(self, params: Params) -> np.ndarray:
         """K_P^ref, K_D^ref and the reference's speed limits (`reference_input`), rebuilt only when the parameters
