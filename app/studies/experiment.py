@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers import Command, Params
 from controllers.observer import DisturbanceFilter, tool_force_distances
 from controllers.robot import TermsLayout
 from controllers.sampling import min_sampling_margin
@@ -102,7 +103,7 @@ class RunStats:
     max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
     step_times_s: list[np.ndarray] = field(default_factory=list)  # per tick, in chunks
     _ideal: DisturbanceFilter | None = None  # the ideal observer of the force error (`_fold_force_error`)
-    _ideal_pending: Tick | None = None  # the last folded tick, stepped once the next tick's v is known
+    _ideal_pending: tuple | None = None  # the last folded tick's row, τ_applied, dt, params: stepped once the next v is known
     mus: list[np.ndarray] = field(default_factory=list)  # μ per tick, in chunks, for the recovery figures
     _ticks: list[tuple[Tick, float]] = field(default_factory=list)  # (tick, ε) not folded yet
 
@@ -115,10 +116,12 @@ class RunStats:
         """Fold the ticks added since the last fold into the figures."""
         if not self._ticks:
             return
-        ticks = [tick for tick, _ in self._ticks]
-        commands = [tick.command for tick in ticks]
-        epsilon = np.array([eps for _, eps in self._ticks])
-        V, mu, Vdot = (np.array([getattr(c, name) for c in commands], dtype=float) for name in ("V", "mu", "Vdot"))
+        ticks, epsilon = zip(*self._ticks)
+        ticks, epsilon = list(ticks), np.array(epsilon)
+        # Columns by transposition (Tick and Command are tuples): one C-level pass instead of a loop per field.
+        tick_columns = dict(zip(Tick._fields, zip(*ticks)))
+        columns = dict(zip(Command._fields, zip(*tick_columns["command"])))
+        V, mu, Vdot = (np.array(columns[name], dtype=float) for name in ("V", "mu", "Vdot"))
         if self.steps == 0:
             self.v_start = float(V[0])
             increases = V[1:] - V[:-1]
@@ -131,68 +134,76 @@ class RunStats:
         self.steps_mu_below_eps += int(np.count_nonzero(mu < epsilon - MU_TOLERANCE))
         self.max_vdot = _fmax(self.max_vdot, Vdot)
         self.steps_vdot_positive += int(np.count_nonzero(Vdot > VDOT_TOLERANCE))
-        self.qp_failures += sum(c.qp_status not in _SOLVED for c in commands)
-        self.fallback_steps += sum(c.fallback for c in commands)
-        self.relaxed_steps += sum(c.relaxed for c in commands)
-        self.max_abs_tau = _fmax(self.max_abs_tau, np.abs(np.concatenate([c.tau for c in commands])))
-        self.joint_limit_steps += sum(tick.joint_limit for tick in ticks)
-        self.saturated_steps += sum(tick.saturated for tick in ticks)
-        L, S, step_time = (np.array([getattr(tick, name) for tick in ticks], dtype=float)
+        self.qp_failures += sum(status not in _SOLVED for status in columns["qp_status"])
+        self.fallback_steps += sum(columns["fallback"])
+        self.relaxed_steps += sum(columns["relaxed"])
+        self.max_abs_tau = _fmax(self.max_abs_tau, np.abs(np.concatenate(columns["tau"])))
+        self.joint_limit_steps += sum(tick_columns["joint_limit"])
+        self.saturated_steps += sum(tick_columns["saturated"])
+        L, S, step_time = (np.array(tick_columns[name], dtype=float)
                            for name in ("passivity_margin", "supplied_energy", "step_time_s"))  # fmt: skip
         self.max_passivity_margin = _fmax(self.max_passivity_margin, L)  # NaN never becomes the maximum
         self.max_abs_supplied_energy = _fmax(self.max_abs_supplied_energy, np.abs(S))
         self.supplied_energy_last = float(S[-1])
-        self._fold_states(ticks)
+        self._fold_states(tick_columns)
         self.step_times_s.append(step_time)
         self.mus.append(mu)
         self._ticks = []
 
-    def _fold_states(self, ticks: list[Tick]) -> None:
-        """The figures of the ticks' states: joint speed and kinetic energy (from `Terms`), the sampling margin
-        (one compiled call per run of equal settings) and the estimate's force error (`_fold_force_error`)."""
-        layout = ticks[0].terms.layout
-        packed = np.stack([tick.terms.packed for tick in ticks])
+    def _fold_states(self, ticks: dict[str, tuple]) -> None:
+        """The figures of the ticks' states (`ticks`: their columns, by `Tick` field): joint speed and kinetic energy
+        (from `Terms`), the sampling margin (one compiled call per run of equal settings) and the estimate's force
+        error (`_fold_force_error`)."""
+        terms = ticks["terms"]
+        layout = terms[0].layout
+        packed = np.stack([t.packed for t in terms])
         self.max_joint_speed = _fmax(self.max_joint_speed, packed[:, layout.slices["max_speed"][0]])
         self.max_kinetic_energy = _fmax(self.max_kinetic_energy, packed[:, layout.slices["kinetic_energy"][0]])
         start = 0
-        for _, group in itertools.groupby(ticks, key=lambda tick: (id(tick.params), tick.dt)):
-            first, stop = next(group), start + 1 + sum(1 for _ in group)
-            if first.params is not None:
-                margin = min_sampling_margin(packed[start:stop], layout, first.params, first.dt)
+        for (params, dt), group in itertools.groupby(zip(ticks["params"], ticks["dt"]), key=lambda pd: (id(pd[0]), pd[1])):
+            stop = start + sum(1 for _ in group)
+            first = ticks["params"][start]
+            if first is not None:
+                margin = min_sampling_margin(packed[start:stop], layout, first, ticks["dt"][start])
                 self.min_sampling_margin = _fmin(self.min_sampling_margin, np.array([margin]))
             start = stop
         self._fold_force_error(ticks, packed, layout)
 
-    def _fold_force_error(self, ticks: list[Tick], packed: np.ndarray, layout: TermsLayout) -> None:
+    def _fold_force_error(self, ticks: dict[str, tuple], packed: np.ndarray, layout: TermsLayout) -> None:
         """The observer's tool-force error against an ideal observer: its own filter fed the plant's true unmodelled
         torque M (v_next − v)/dt + C v + g − τ_applied of each tick. That needs the next tick's v, so a chunk's last
         tick is stepped with the next chunk (a run's last tick never is: no later estimate is compared)."""
+        count = packed.shape[0]
         if self._ideal is None:
-            self._ideal = DisturbanceFilter(ticks[0].terms.v.shape[0])
-        pending, self._ideal_pending = self._ideal_pending, ticks[-1]
+            self._ideal = DisturbanceFilter(ticks["terms"][0].v.shape[0])
+        last = (packed[-1:].copy(), ticks["tau_applied"][-1], ticks["dt"][-1], ticks["params"][-1])
+        pending, self._ideal_pending = self._ideal_pending, last
         v = np.ascontiguousarray(packed[:, slice(*layout.slices["v"][:2])])
         if pending is None:  # the run's first chunk: its first tick reads the filter's start
             first = self._ideal.prediction[None].copy()
         else:
-            first = self._step_ideal(pending.terms.packed[None], layout, v[:1], [pending])
+            first = self._step_ideal(pending[0], layout, v[:1], *([x] for x in pending[1:]))
         # Only a run's last tick can lack `tau_applied` (it diverged), and it is never stepped.
-        ideals = np.concatenate((first, self._step_ideal(packed[:-1], layout, v[1:], ticks[:-1])))
-        seen = [i for i, tick in enumerate(ticks) if tick.tau_ext_estimate is not None]
-        if len(seen) == len(ticks):
-            estimates, rows = np.stack([tick.tau_ext_estimate for tick in ticks]), packed
+        ideals = np.concatenate((first, self._step_ideal(packed[:-1], layout, v[1:], ticks["tau_applied"][:-1],
+                                                         ticks["dt"][:-1], ticks["params"][:-1])))  # fmt: skip
+        estimates = ticks["tau_ext_estimate"]
+        seen = [i for i, estimate in enumerate(estimates) if estimate is not None]
+        if len(seen) == count:
+            rows, estimates = packed, np.stack(estimates)
         elif seen:
-            estimates, rows, ideals = np.stack([ticks[i].tau_ext_estimate for i in seen]), packed[seen], ideals[seen]
+            rows, estimates, ideals = packed[seen], np.stack([estimates[i] for i in seen]), ideals[seen]
         else:
             return
         self.max_force_error = _fmax(self.max_force_error, tool_force_distances(rows, layout, estimates, ideals))
 
-    def _step_ideal(self, packed: np.ndarray, layout: TermsLayout, v_next: np.ndarray, ticks: list[Tick]) -> np.ndarray:
-        """The ideal observer stepped over `ticks` (their `Terms` rows `packed`, their end velocities `v_next`)."""
-        if not ticks:
+    def _step_ideal(self, packed: np.ndarray, layout: TermsLayout, v_next: np.ndarray, tau: Sequence[np.ndarray],
+                    dt: Sequence[float], params: Sequence[Params]) -> np.ndarray:  # fmt: skip
+        """The ideal observer stepped over ticks with `Terms` rows `packed`, end velocities `v_next`, applied torques
+        `tau`, periods `dt` and parameters `params`."""
+        if not tau:
             return np.zeros((0, v_next.shape[1]))
-        return self._ideal.steps_unmodelled(packed, layout, v_next, np.stack([tick.tau_applied for tick in ticks]),
-                                            np.array([tick.dt for tick in ticks]),
-                                            np.array([tick.params.observer_gain for tick in ticks]))  # fmt: skip
+        return self._ideal.steps_unmodelled(packed, layout, v_next, np.stack(tau), np.array(dt),
+                                            np.array([p.observer_gain for p in params]))  # fmt: skip
 
     def recovery(self, dt: float, epsilon: float, windows: Sequence[tuple[float, float]]) -> dict:
         """μ after disturbances: `mu_settled_after_s`, the earliest time from which μ ≥ MU_RECOVERED ε on every
