@@ -7,7 +7,8 @@ the run affects all of them alike): model terms, QP build (task error, barrier r
 (input check, piqp setup and solve) and the rest (torque, fallback check, diagnostics). The floor, in the
 same run: the pinocchio calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup +
 solve of the proposed QP at the same state. Closed-loop throughput: simulated seconds per wall second of a
-headless `run` of the proposed controller at 1 kHz, with and without a Rerun recording. Sweep throughput:
+headless `run` of the proposed controller at 1 kHz, with and without a Rerun recording, after one discarded second.
+Sweep throughput:
 runs per second of one short local sweep on 1 worker and on every core, and the parallel efficiency.
 """
 
@@ -278,6 +279,9 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print, 
             "ratio_to_floor": total["median"] / floor_median,
         }
     progress(f"bench: closed loop, {closed_loop_s:g} s simulated, without and with recording ...")
+    # One discarded second first, as the step blocks discard a pass: a process's first closed loop ran 5–10 % slower
+    # than its second (8.6–9.1 against 9.6–9.8 simulated s per wall s, three processes each, December 18).
+    closed_loop(min(1.0, closed_loop_s), record=False, robot=robot)
     result["closed_loop"] = {"sim_s_per_wall_s": closed_loop(closed_loop_s, record=False, robot=robot),
                              "sim_s_per_wall_s_recording": closed_loop(closed_loop_s, record=True, robot=robot)}  # fmt: skip
     progress(f"bench: sweep throughput, {sweep_runs} runs of {sweep_run_s:g} s on 1 worker and on every core ...")
