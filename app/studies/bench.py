@@ -7,9 +7,9 @@ the run affects all of them alike): model terms, QP build (task error, barrier r
 (input check, piqp setup and solve) and the rest (torque, fallback check, diagnostics). The floor, in the
 same run: the pinocchio calls a step needs alone (`RobotModel.pinocchio_pass`), and one bare piqp setup +
 solve of the proposed QP at the same state. Closed-loop throughput: simulated seconds per wall second of a
-headless `run` of the proposed controller at 1 kHz, with and without a Rerun recording, after one discarded second.
-Sweep throughput:
-runs per second of one short local sweep on 1 worker and on every core, and the parallel efficiency.
+headless `run` of the proposed controller at 1 kHz, with and without a Rerun recording, after one discarded
+second. Sweep throughput: runs per second of one short local sweep on 1 worker and on every core, and the
+parallel efficiency.
 """
 
 from __future__ import annotations
