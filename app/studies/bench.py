@@ -188,6 +188,25 @@ def closed_loop(duration_s: float, record: bool, robot: str = DEFAULT_ROBOT) -> 
     return summary["duration_s"] / wall
 
 
+def closed_loops(duration_s: float, robot: str = DEFAULT_ROBOT) -> dict:
+    """`closed_loop` without and with a recording, after one discarded second (as the step blocks discard a
+    pass: a process's first closed loop ran 5–10 % slower than its second, 8.6–9.1 against 9.6–9.8 simulated s
+    per wall s in three processes each, December 18)."""
+    closed_loop(min(1.0, duration_s), record=False, robot=robot)
+    return {"sim_s_per_wall_s": closed_loop(duration_s, record=False, robot=robot),
+            "sim_s_per_wall_s_recording": closed_loop(duration_s, record=True, robot=robot)}  # fmt: skip
+
+
+def closed_loops_in_a_fresh_process(duration_s: float, robot: str = DEFAULT_ROBOT) -> dict:
+    """`closed_loops` in a process of its own, as `passivity-cbf run` runs, apart from the states and sessions the
+    step blocks leave behind in this one."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(closed_loops, duration_s, robot).result()
+
+
 def _spin(iterations: int) -> float:
     """A pure-Python loop (no memory traffic, no locks); returns nothing useful but its own duration."""
     start = time.perf_counter()
@@ -279,11 +298,7 @@ def run_bench(n_states: int, repeat: int, closed_loop_s: float, progress=print, 
             "ratio_to_floor": total["median"] / floor_median,
         }
     progress(f"bench: closed loop, {closed_loop_s:g} s simulated, without and with recording ...")
-    # One discarded second first, as the step blocks discard a pass: a process's first closed loop ran 5–10 % slower
-    # than its second (8.6–9.1 against 9.6–9.8 simulated s per wall s, three processes each, December 18).
-    closed_loop(min(1.0, closed_loop_s), record=False, robot=robot)
-    result["closed_loop"] = {"sim_s_per_wall_s": closed_loop(closed_loop_s, record=False, robot=robot),
-                             "sim_s_per_wall_s_recording": closed_loop(closed_loop_s, record=True, robot=robot)}  # fmt: skip
+    result["closed_loop"] = closed_loops_in_a_fresh_process(closed_loop_s, robot)
     progress(f"bench: sweep throughput, {sweep_runs} runs of {sweep_run_s:g} s on 1 worker and on every core ...")
     result["sweep"] = sweep_throughput(sweep_runs, sweep_run_s, robot=robot)
     result["machine"]["load_average_1m_end"] = os.getloadavg()[0]
