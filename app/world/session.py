@@ -77,7 +77,8 @@ class Tick(NamedTuple):
     command: Command
     diverged: bool  # the torque or the state after the tick is non-finite or absurd (`divergence` says which)
     terms_time_s: float  # wall time of RobotModel.terms
-    step_time_s: float  # wall time of terms + controller step
+    step_time_s: float  # wall time of terms + `Controller.tick` (the observer's update, the reference input, the step
+    # and the reference's integration)
     joint_limit: bool = False  # MuJoCo enforced a joint range during the tick (a force the model omits)
     disturbed: bool = False  # an external force acted on the arm within DISTURBANCE_GRACE_S before the tick's end
     instability: str | None = None  # MuJoCo's own instability warning during the tick (it then resets the state)
