@@ -127,8 +127,7 @@ class TaskQP(Controller):
         self.upper = np.array(joint_upper, dtype=float)
         self.recovery_posture = np.array(recovery_posture, dtype=float)
         self._params: Params | None = None
-        self._ref_params: Params | None = None
-        self._ref_gains = np.empty(5)
+        self._config = np.empty(0)  # `_tick`'s: the gains, the reference's, the ranges, the caps, the limits, dt
         self._gains = np.empty(len(_GAINS))
         self._cap = np.empty(nv)  # barrier_torque_share × actuator_limits, set with the gains
         # Rows at most (the ECBF, both ends of every range, the speeds, the torque box, the reference's speeds,
@@ -141,10 +140,14 @@ class TaskQP(Controller):
         self.recovering = False  # on the recovery posture law (see `recovery_step`), until μ ≥ ε
 
     def _gains_for(self, params: Params) -> np.ndarray:
-        """The parameters named in `_GAINS` as one array, rebuilt only when the parameters change."""
+        """The parameters named in `_GAINS` as one array, rebuilt only when the parameters change (with the torque
+        caps and `_tick`'s configuration)."""
         if params is not self._params:
             self._params, self._gains = params, np.array([getattr(params, name) for name in _GAINS])
             self._cap = params.barrier_torque_share * self.actuator_limits
+            reference = [params.kp_ref, params.kd_ref, params.ref_max_speed, params.ref_max_rate, params.ref_speed_gain]
+            self._config = np.concatenate((self._gains, reference, self.lower, self.upper, self._cap,
+                                           self.actuator_limits, [self.control_period]))  # fmt: skip
         return self._gains
 
     def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
@@ -188,11 +191,11 @@ class TaskQP(Controller):
         nv = self.nv  # (terms.v would make a view, ~1 µs inside a tick)
         out = np.empty(2 * nv + 6 + self._max_rows + _TICK_TAIL + nv)
         r = reference
+        self._gains_for(params)
         decided, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m = _tick(
-            terms.packed, terms.layout.dtype, r.R, r.p, r.xi, goal.R, goal.p, self._reference_gains(params),
-            self._gains_for(params), self.lower, self.upper, self.control_period, self.reference_input, self._cap,
-            self.actuator_limits, self.torque_rows, observer.previous, observer.filter.state, tau_applied, dt,
-            filter_gain(params.observer_gain, dt), observer.started, PROJECTION_TOL, ACTIVE_MULTIPLIER, out,
+            terms.packed, terms.layout.dtype, r.R, r.p, r.xi, goal.R, goal.p, self._config, self.reference_input,
+            self.torque_rows, observer.previous, observer.filter.state, tau_applied, dt,
+            filter_gain(params.observer_gain, dt), observer.started, out,
         )  # fmt: skip
         tail = out.shape[0] - _TICK_TAIL - nv
         tau_ext = observer.updated(out[tail : tail + nv])
@@ -210,15 +213,6 @@ class TaskQP(Controller):
             decision = self._control_slow(terms, reference, out[tail + nv : tail + nv + 6], params, tau_ext)
         command = self._command(start, terms, reference, params, decision)
         return command, tau_ext, reference.integrate(command.u_r, dt)
-
-    def _reference_gains(self, params: Params) -> np.ndarray:
-        """K_P^ref, K_D^ref and the reference's speed limits (`reference_input`), rebuilt only when the parameters
-        change."""
-        if params is not self._ref_params:
-            self._ref_params = params
-            self._ref_gains = np.array([params.kp_ref, params.kd_ref, params.ref_max_speed, params.ref_max_rate,
-                                        params.ref_speed_gain])  # fmt: skip
-        return self._ref_gains
 
     def _control_slow(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                       tau_ext: np.ndarray) -> Decision:  # fmt: skip
@@ -380,26 +374,32 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
     return True, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m
 
 
+_N_GAINS = len(_GAINS)
 _TICK_TAIL = 6 + 9 + 3 + 6  # `_tick` writes u_nom, then the next reference's R, p and ξ, after τ̂_ext at out's end
 
 
 @kernel
-def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, ref_gains, gains, lower, upper, dt, reference_input,  # noqa: ANN001, ANN202
-          tau_cap, tau_max, torque_rows, previous, observer_state, tau_applied, tick_dt, observer_k, started, tol,
-          active, out):  # noqa: ANN001, ANN202
+def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, config, reference_input, torque_rows, previous,  # noqa: ANN001, ANN202
+          observer_state, tau_applied, tick_dt, observer_k, started, out):  # noqa: ANN001, ANN202
     """`TaskQP.tick` in one call: the observer's update (`observer.observe`, in place on its state), the reference
     input (`reference_input_kernel`), `_decide` and, where it decided, the reference integrated over `tick_dt`
-    with its u_r. Writes τ̂_ext, u_nom and the next reference's R, p, ξ at the end of `out` (`_TICK_TAIL`, after
-    `_decide`'s part) and returns `_decide`'s figures; nothing of the reference where it did not decide."""
+    with its u_r. `config` is `TaskQP._config` (one argument instead of eight: each costs its unboxing). Writes
+    τ̂_ext, u_nom and the next reference's R, p, ξ at the end of `out` (`_TICK_TAIL`, after `_decide`'s part) and
+    returns `_decide`'s figures; nothing of the reference where it did not decide."""
     nv = tau_applied.shape[0]
+    g = _N_GAINS
+    gains, o = config[:g], g + 5
+    lower, upper = config[o : o + nv], config[o + nv : o + 2 * nv]
+    tau_cap, tau_max = config[o + 2 * nv : o + 3 * nv], config[o + 3 * nv : o + 4 * nv]
     tail = out.shape[0] - _TICK_TAIL - nv
     tau_ext = observe(packed, layout, previous, tau_applied, observer_state, tick_dt, observer_k, started)
-    kp, kd, max_speed, max_rate, gain = ref_gains[0], ref_gains[1], ref_gains[2], ref_gains[3], ref_gains[4]
+    kp, kd, max_speed, max_rate, gain = config[g], config[g + 1], config[g + 2], config[g + 3], config[g + 4]
     u_nom = reference_input_kernel(ref_R, ref_p, ref_xi, goal_R, goal_p, kp, kd, max_speed, max_rate, gain)
     out[tail : tail + nv] = tau_ext
     out[tail + nv : tail + nv + 6] = u_nom
-    figures = _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt, reference_input, tau_ext,
-                      tau_cap, tau_max, torque_rows, tol, active, out)  # fmt: skip
+    figures = _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, config[o + 4 * nv],
+                      reference_input, tau_ext, tau_cap, tau_max, torque_rows, PROJECTION_TOL, ACTIVE_MULTIPLIER,
+                      out)  # fmt: skip
     if figures[0]:
         R, p, xi = integrate_kernel(ref_R, ref_p, ref_xi, out[nv : nv + 6], tick_dt)
         for i in range(3):
