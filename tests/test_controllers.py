@@ -358,6 +358,25 @@ def test_fallback_is_stable_in_closed_loop() -> None:
         assert np.abs(session.sim.state()[1]).max() < 0.5 * np.exp(-10.0)
 
 
+def test_a_tick_reads_a_state_set_between_ticks() -> None:
+    """A tick reuses the state the last tick read at its end, unless the plant was reset or stepped since (here
+    `Sim.reset` called directly between two ticks): the next tick starts from the state set."""
+    from app.world.robots import get_scenario
+    from app.world.session import Session
+
+    session = Session(get_scenario("paper"))
+    for _ in range(5):
+        session.tick()
+    session.sim.reset(Q0_PAPER, np.full(7, 0.25))
+    tick = session.tick()
+    np.testing.assert_array_equal(tick.q, Q0_PAPER)
+    np.testing.assert_array_equal(tick.v, np.full(7, 0.25))
+    q_end, v_end = session.sim.state()  # and an undisturbed tick starts where the last one ended
+    after = session.tick()
+    np.testing.assert_array_equal(after.q, q_end)
+    np.testing.assert_array_equal(after.v, v_end)
+
+
 def test_qp_solver_refuses_non_finite_bounds() -> None:
     """piqp would silently drop a row with a NaN bound and report success; the wrapper refuses it."""
     solver = QpSolver()

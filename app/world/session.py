@@ -286,7 +286,7 @@ class Session:
             self.plant, self._next_plant = self._next_plant, None
             self.sim.set_plant(self.plant)
         self.sim.reset(s.q0)
-        self._state: tuple[np.ndarray, np.ndarray] | None = None  # (q, v) read at the last tick's end
+        self._state: tuple[int, np.ndarray, np.ndarray] | None = None  # (sim.moves, q, v) at the last tick's end
         self.ledger.restart()
         self.observer.reset()
         for controller in self._controllers.values():
@@ -328,7 +328,8 @@ class Session:
         self._apply_requests()
         controller = self._controllers.get(self.controller_name) or self.controller(self.controller_name)
         sim, dt, ref, goal, params = self.sim, self.dt, self.reference, self.goal, self.params
-        q, v = self._state or sim.state()  # only a reset moves the arm between ticks, and it clears this
+        state = self._state
+        q, v = state[1:] if state is not None and state[0] == sim.moves else sim.state()
         start = time.perf_counter()
         terms = self.robot.terms(q, v)
         terms_done = time.perf_counter()
@@ -349,7 +350,8 @@ class Session:
             instability = sim.instability()
             self.reference = ref_next
             self.ledger.supply(terms, ref.xi, self.reference.xi, sim.external, sim.timestep)
-            self._state = q_next, v_next = sim.state()
+            q_next, v_next = sim.state()
+            self._state = sim.moves, q_next, v_next
             xi_r = self.reference.xi
             speed_limit = MAX_TRANSIENT_SPEED if disturbed else MAX_JOINT_SPEED
             if instability is not None:

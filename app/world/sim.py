@@ -75,6 +75,7 @@ class Sim:
         self.map = joint_mapping(self.model, joint_names)
         self.plant_config = PlantConfigurator(self.model, self.map.dof, self.map.actuator, tool_site)
         self._limits = self.plant_config.torque_limits  # N·m, controller joint order
+        self.moves = 0  # counts `reset` and `step` calls: a (q, v) read at one count holds until the next
         self.set_plant(plant or PlantOptions())
         self._drag: ActiveDrag | None = None
         self.drag_reading: SpringWrench | None = None  # the spring's last wrench (read by the render thread)
@@ -106,6 +107,7 @@ class Sim:
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
         """Set the arm to (q, v) at t = 0 with no torque, no push and no drag."""
+        self.moves += 1
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self.map.qpos] = q
         self.data.qvel[self.map.dof] = 0.0 if v is None else v
@@ -164,6 +166,7 @@ class Sim:
         `mj_step` for the Euler integrator)."""
         m, d = self.model, self.data
         limited = False
+        self.moves += 1
         self.external = []
         velocities = self._views[1] if self._views is not None else None
         for _ in range(n):
