@@ -103,7 +103,7 @@ class RunStats:
     max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
     step_times_s: list[np.ndarray] = field(default_factory=list)  # per tick, in chunks
     _ideal: DisturbanceFilter | None = None  # the ideal observer of the force error (`_fold_force_error`)
-    _ideal_pending: tuple | None = None  # the last folded tick's row, τ_applied, dt, params: stepped once the next v is known
+    _ideal_pending: tuple | None = None  # the last folded tick's (row, τ_applied, dt, params), stepped with the next v
     mus: list[np.ndarray] = field(default_factory=list)  # μ per tick, in chunks, for the recovery figures
     _ticks: list[tuple[Tick, float]] = field(default_factory=list)  # (tick, ε) not folded yet
 
@@ -160,7 +160,8 @@ class RunStats:
         self.max_joint_speed = _fmax(self.max_joint_speed, packed[:, layout.slices["max_speed"][0]])
         self.max_kinetic_energy = _fmax(self.max_kinetic_energy, packed[:, layout.slices["kinetic_energy"][0]])
         start = 0
-        for (params, dt), group in itertools.groupby(zip(ticks["params"], ticks["dt"]), key=lambda pd: (id(pd[0]), pd[1])):
+        settings = zip(ticks["params"], ticks["dt"])
+        for _, group in itertools.groupby(settings, key=lambda setting: (id(setting[0]), setting[1])):
             stop = start + sum(1 for _ in group)
             first = ticks["params"][start]
             if first is not None:
@@ -176,13 +177,14 @@ class RunStats:
         count = packed.shape[0]
         if self._ideal is None:
             self._ideal = DisturbanceFilter(ticks["terms"][0].v.shape[0])
-        last = (packed[-1:].copy(), ticks["tau_applied"][-1], ticks["dt"][-1], ticks["params"][-1])
+        last = (packed[-1:].copy(), [ticks["tau_applied"][-1]], [ticks["dt"][-1]], [ticks["params"][-1]])
         pending, self._ideal_pending = self._ideal_pending, last
         v = np.ascontiguousarray(packed[:, slice(*layout.slices["v"][:2])])
         if pending is None:  # the run's first chunk: its first tick reads the filter's start
             first = self._ideal.prediction[None].copy()
         else:
-            first = self._step_ideal(pending[0], layout, v[:1], *([x] for x in pending[1:]))
+            row, tau, dt, params = pending
+            first = self._step_ideal(row, layout, v[:1], tau, dt, params)
         # Only a run's last tick can lack `tau_applied` (it diverged), and it is never stepped.
         ideals = np.concatenate((first, self._step_ideal(packed[:-1], layout, v[1:], ticks["tau_applied"][:-1],
                                                          ticks["dt"][:-1], ticks["params"][:-1])))  # fmt: skip
