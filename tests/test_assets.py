@@ -74,3 +74,15 @@ def test_meshes_fit_the_budget() -> None:
     meshes = list((ROBOT_XML.parent / "meshes").glob("*.obj"))
     assert len(meshes) == 8 and sum(p.stat().st_size for p in meshes) < 2e6
     assert (ROBOT_XML.parent / "meshes" / "LICENSE").read_text().count("Kinova") >= 1
+
+
+def test_the_collision_pass_is_skipped_only_where_no_contact_can_arise(sim) -> None:  # noqa: ANN001
+    """The arm's geoms cannot collide (contype/conaffinity 0), so `Sim` turns MuJoCo's collision pass off; a floor
+    with a ball on it can, and would keep it."""
+    from app.world.sim import _can_collide
+
+    assert sim.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert not _can_collide(mujoco.MjModel.from_xml_path(str(SCENE_XML)))
+    ball = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type="plane" size="1 1 .1"/>'
+                                          '<body pos="0 0 .3"><freejoint/><geom size=".1"/></body></worldbody></mujoco>')
+    assert _can_collide(ball)

@@ -249,8 +249,9 @@ def _can_collide(model: mujoco.MjModel) -> bool:
     """Whether any contact can arise: explicit contact pairs, or a geom whose contype meets another's conaffinity."""
     if model.npair > 0:
         return True
-    contype, conaffinity = model.geom_contype, model.geom_conaffinity
-    return any(int(contype[i]) & int(conaffinity[j]) for i in range(model.ngeom) for j in range(model.ngeom) if i != j)
+    meets = np.bitwise_and.outer(model.geom_contype, model.geom_conaffinity) != 0
+    np.fill_diagonal(meets, False)  # a geom never collides with itself
+    return bool(meets.any())
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
