@@ -22,19 +22,15 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from controllers import Command
+
 from .palette import CONTROLLER_COLORS, EPSILON_COLOR
-from .world.session import Tick
+from .world.session import Tick, stacked
 
 APP_ID = "passivity_cbf"
 TIMELINE = "sim_time"
-SCALARS = {  # entity path -> per-tick width
-    "plots/V": 1, "plots/Vdot": 1, "plots/mu": 1, "plots/epsilon": 1, "plots/tau": 7,
-    "plots/supplied_energy": 1, "plots/passivity_margin": 1, "plots/external_force": 3, "plots/external_torque": 7,
-    "timing/step_us": 1, "timing/solve_us": 1, "pose/tool": 3, "pose/reference": 3, "pose/goal": 3,
-}  # fmt: skip
 
 
-_NO_TORQUE = np.zeros(7)
 LIVE_WINDOW_S = 10.0  # the time-series views show the last seconds before the time cursor
 
 
@@ -148,7 +144,9 @@ class TickBuffer:
     """Collects ticks and sends them to one or more recordings as columns, `block` ticks at a time.
 
     `every` decimates (1 = every tick); `prefix` goes before every entity path (compare mode's
-    `compare/<controller>/`). Not thread-safe: one thread adds and flushes.
+    `compare/<controller>/`). Ticks are turned into columns `BATCH` at a time (`tick_columns`), so a tick costs
+    one append here and a share of a few numpy calls, and the buffer holds columns, not ticks. Not thread-safe:
+    one thread adds and flushes.
     """
 
     def __init__(self, block: int = 100, every: int = 1, prefix: str = "") -> None:
@@ -156,11 +154,12 @@ class TickBuffer:
         self.every = every
         self.prefix = prefix
         self._count = 0
-        self._t: list[float] = []
-        self._rows: dict[str, list] = {path: [] for path in SCALARS}
+        self._size = 0
+        self._pending: list[tuple[Tick, float, float]] = []  # (tick, its time on the timeline, ε) not yet columns
+        self._chunks: list[dict[str, np.ndarray]] = []
 
     def __len__(self) -> int:
-        return len(self._t)
+        return self._size
 
     def add(self, tick: Tick, epsilon: float, t: float | None = None) -> bool:
         """Buffer one tick (or skip it when decimating); True when a block is full.
@@ -170,40 +169,69 @@ class TickBuffer:
         self._count += 1
         if (self._count - 1) % self.every:
             return False
-        c, rows = tick.command, self._rows
-        self._t.append(tick.t if t is None else t)
-        rows["plots/V"].append(c.V)
-        rows["plots/Vdot"].append(c.Vdot)
-        rows["plots/mu"].append(c.mu)
-        rows["plots/epsilon"].append(epsilon)
-        rows["plots/tau"].append(c.tau)
-        rows["plots/external_force"].append(tick.external_force_estimate)
-        rows["plots/external_torque"].append(tick.tau_ext_estimate if tick.tau_ext_estimate is not None else _NO_TORQUE)
-        rows["plots/supplied_energy"].append(tick.supplied_energy)
-        rows["plots/passivity_margin"].append(tick.passivity_margin)
-        rows["timing/step_us"].append(tick.step_time_s * 1e6)
-        rows["timing/solve_us"].append(c.solve_time_s * 1e6)
-        rows["pose/tool"].append(tick.tool_p)
-        rows["pose/reference"].append(tick.reference.p)
-        rows["pose/goal"].append(tick.goal.p)
-        return len(self._t) >= self.block
+        self._pending.append((tick, tick.t if t is None else t, epsilon))
+        self._size += 1
+        if len(self._pending) >= BATCH:
+            self._chunks.append(tick_columns(self._pending))
+            self._pending = []
+        return self._size >= self.block
 
     def flush(self, recs: list[rr.RecordingStream]) -> None:
         """Send what is buffered to every recording and clear the buffer."""
-        if not self._t:
+        if not self._size:
             return
-        times = rr.TimeColumn(TIMELINE, duration=np.asarray(self._t))
-        for path, width in SCALARS.items():
-            values = np.asarray(self._rows[path], dtype=float)
-            values = np.where(np.isfinite(values), values, np.nan)
-            if width > 1:
-                values = values.reshape(len(self._t), width)
-            columns = rr.Scalars.columns(scalars=values)
+        if self._pending:
+            self._chunks.append(tick_columns(self._pending))
+        chunks = self._chunks
+        columns = {path: np.concatenate([chunk[path] for chunk in chunks]) for path in chunks[0]}
+        times = rr.TimeColumn(TIMELINE, duration=columns.pop(TIMELINE))
+        for path, values in columns.items():
+            values = rr.Scalars.columns(scalars=np.where(np.isfinite(values), values, np.nan))
             for rec in recs:
-                rr.send_columns(self.prefix + path, indexes=[times], columns=columns, recording=rec)
-        self._t.clear()
-        for rows in self._rows.values():
-            rows.clear()
+                rr.send_columns(self.prefix + path, indexes=[times], columns=values, recording=rec)
+        self._pending, self._chunks, self._size = [], [], 0
+
+
+BATCH = 50  # ticks a `TickBuffer` turns into columns at once
+
+
+def tick_columns(rows: list[tuple[Tick, float, float]]) -> dict[str, np.ndarray]:
+    """The scalar series of ticks given as (tick, time on the timeline, ε): one array (k, width) per entity path (width
+    1 as (k,)), and their times under `TIMELINE`. By transposition (Tick and Command are tuples) and one stack of the
+    ticks' `Terms` buffers: a few C-level passes instead of a Python loop per field and tick."""
+    ticks, times, epsilon = zip(*rows)
+    fields = dict(zip(Tick._fields, zip(*ticks)))
+    commands = dict(zip(Command._fields, zip(*fields["command"])))
+    terms = fields["terms"]
+    layout, k = terms[0].layout, len(ticks)
+    packed = stacked([t.packed for t in terms])
+    nv = layout.slices["q"][2][0]
+    no_torque = np.zeros(nv)
+    tau_ext = stacked([no_torque if e is None else e for e in fields["tau_ext_estimate"]])
+    start, stop, _ = layout.slices["Jbar"]
+    jbar_linear = packed[:, start:stop].reshape(k, nv, 6)[:, :, :3]
+    start, stop, _ = layout.slices["p"]
+    return {
+        TIMELINE: _floats(times, k),
+        "plots/V": _floats(commands["V"], k),
+        "plots/Vdot": _floats(commands["Vdot"], k),
+        "plots/mu": _floats(commands["mu"], k),
+        "plots/epsilon": _floats(epsilon, k),
+        "plots/tau": stacked(commands["tau"]),
+        "plots/supplied_energy": _floats(fields["supplied_energy"], k),
+        "plots/passivity_margin": _floats(fields["passivity_margin"], k),
+        "plots/external_force": (tau_ext[:, None, :] @ jbar_linear)[:, 0],  # J̄ᵀτ̂, linear part (`tool_force`)
+        "plots/external_torque": tau_ext,
+        "timing/step_us": _floats(fields["step_time_s"], k) * 1e6,
+        "timing/solve_us": _floats(commands["solve_time_s"], k) * 1e6,
+        "pose/tool": packed[:, start:stop].copy(),
+        "pose/reference": stacked([r.p for r in fields["reference"]]),
+        "pose/goal": stacked([g.p for g in fields["goal"]]),
+    }  # fmt: skip
+
+
+def _floats(values: tuple[float, ...], k: int) -> np.ndarray:
+    return np.fromiter(values, float, k)
 
 
 # -- the sweep's goal map (DIR/sweep.rrd) ---------------------------------------------------------------

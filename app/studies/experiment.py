@@ -17,7 +17,7 @@ from controllers.sampling import min_sampling_margin
 
 from ..world.drag import MAX_FORCE_N, Spring
 from ..world.ledger import ENERGY_FLOOR_J
-from ..world.session import RELEASE, Session, Tick
+from ..world.session import RELEASE, Session, Tick, stacked
 
 VDOT_TOLERANCE = 1e-6  # V̇ above this counts as a passivity violation, W
 MU_TOLERANCE = 1e-6  # μ below ε by more than this counts (the CBF holds μ at ε up to solver round-off)
@@ -156,7 +156,7 @@ class RunStats:
         error (`_fold_force_error`)."""
         terms = ticks["terms"]
         layout = terms[0].layout
-        packed = np.stack([t.packed for t in terms])
+        packed = stacked([t.packed for t in terms])
         self.max_joint_speed = _fmax(self.max_joint_speed, packed[:, layout.slices["max_speed"][0]])
         self.max_kinetic_energy = _fmax(self.max_kinetic_energy, packed[:, layout.slices["kinetic_energy"][0]])
         start = 0
@@ -191,9 +191,9 @@ class RunStats:
         estimates = ticks["tau_ext_estimate"]
         seen = [i for i, estimate in enumerate(estimates) if estimate is not None]
         if len(seen) == count:
-            rows, estimates = packed, np.stack(estimates)
+            rows, estimates = packed, stacked(estimates)
         elif seen:
-            rows, estimates, ideals = packed[seen], np.stack([estimates[i] for i in seen]), ideals[seen]
+            rows, estimates, ideals = packed[seen], stacked([estimates[i] for i in seen]), ideals[seen]
         else:
             return
         self.max_force_error = _fmax(self.max_force_error, tool_force_distances(rows, layout, estimates, ideals))
@@ -204,7 +204,7 @@ class RunStats:
         `tau`, periods `dt` and parameters `params`."""
         if not tau:
             return np.zeros((0, v_next.shape[1]))
-        return self._ideal.steps_unmodelled(packed, layout, v_next, np.stack(tau), np.array(dt),
+        return self._ideal.steps_unmodelled(packed, layout, v_next, stacked(tau), np.array(dt),
                                             np.array([p.observer_gain for p in params]))  # fmt: skip
 
     def recovery(self, dt: float, epsilon: float, windows: Sequence[tuple[float, float]]) -> dict:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -120,6 +121,12 @@ class Tick(NamedTuple):
     @property
     def tool_p(self) -> np.ndarray:
         return self.terms.p
+
+
+def stacked(vectors: Sequence[np.ndarray]) -> np.ndarray:
+    """Equal-length vectors (one a tick) as the rows of one array. One concatenate: for many small vectors half the
+    cost of `np.stack` or `np.array`, which handle each element on its own."""
+    return np.concatenate(vectors).reshape(len(vectors), -1)
 
 
 def check_torque_limits(plant: PlantOptions, robot: str) -> None:
