@@ -36,8 +36,12 @@ def test_bench_json_fields(tmp_path: Path) -> None:
         assert c["step_us"]["median"] <= c["step_us"]["p99"] <= c["step_us"]["max"]
     for name in ("standard_qp", "proposed"):  # the build's one compiled call also projects; piqp is the solve's
         assert r["controllers"][name]["phases_us"]["qp_build"]["median"] > 0
+    cl = r["closed_loop"]
     for key in ("sim_s_per_wall_s", "sim_s_per_wall_s_recording"):
-        assert math.isfinite(r["closed_loop"][key]) and r["closed_loop"][key] > 0
+        runs = cl[key + "_runs"]
+        assert len(runs) == 3 and all(math.isfinite(x) and x > 0 for x in runs)
+        assert cl[key] == sorted(runs)[1]  # the median of the runs, which the table quotes with their range
+        assert f"{cl[key]:.1f} " in result.stdout and f"({min(runs):.1f}–{max(runs):.1f})" in result.stdout
     sw = r["sweep"]
     assert {"workers", "runs_per_s_1", "runs_per_s_n", "parallel_efficiency"} <= set(sw) and sw["runs"] == 4
     assert sw["workers"] == os.cpu_count() and sw["runs_per_s_1"] > 0 and sw["runs_per_s_n"] > 0

@@ -188,13 +188,21 @@ def closed_loop(duration_s: float, record: bool, robot: str = DEFAULT_ROBOT) -> 
     return summary["duration_s"] / wall
 
 
-def closed_loops(duration_s: float, robot: str = DEFAULT_ROBOT) -> dict:
-    """`closed_loop` without and with a recording, after one discarded second (as the step blocks discard a
-    pass: a process's first closed loop ran 5–10 % slower than its second, 8.6–9.1 against 9.6–9.8 simulated s
-    per wall s in three processes each, December 18)."""
+CLOSED_LOOP_RUNS = 3  # closed loops of each kind a bench times; it reports their median
+
+
+def closed_loops(duration_s: float, robot: str = DEFAULT_ROBOT, runs: int = CLOSED_LOOP_RUNS) -> dict:
+    """`closed_loop` without and with a recording, `runs` of each in turn after one discarded second (as the step
+    blocks discard a pass: a process's first closed loop ran 5–10 % slower than its second, 8.6–9.1 against 9.6–9.8
+    simulated s per wall s in three processes each, December 18). The figures are the medians, the runs are listed:
+    on this host class one loop read anywhere in 9.1–10.5 within minutes (December 19)."""
     closed_loop(min(1.0, duration_s), record=False, robot=robot)
-    return {"sim_s_per_wall_s": closed_loop(duration_s, record=False, robot=robot),
-            "sim_s_per_wall_s_recording": closed_loop(duration_s, record=True, robot=robot)}  # fmt: skip
+    plain, recording = [], []
+    for _ in range(runs):
+        plain.append(closed_loop(duration_s, record=False, robot=robot))
+        recording.append(closed_loop(duration_s, record=True, robot=robot))
+    return {"sim_s_per_wall_s": float(np.median(plain)), "sim_s_per_wall_s_recording": float(np.median(recording)),
+            "sim_s_per_wall_s_runs": plain, "sim_s_per_wall_s_recording_runs": recording}  # fmt: skip
 
 
 def closed_loops_in_a_fresh_process(duration_s: float, robot: str = DEFAULT_ROBOT) -> dict:
@@ -339,8 +347,11 @@ def format_table(r: dict) -> str:
         lines.append(f"{label:<22}{s['median']:8.1f}{s['p90']:8.1f}{s['p99']:8.1f}{s['max']:8.0f}")
     lines.append(f"{'floor: sum of medians':<22}{f['median_sum_us']:8.1f}")
     cl = r["closed_loop"]
-    lines += ["", f"closed loop (proposed, 1 kHz): {cl['sim_s_per_wall_s']:.1f} simulated s per wall s, "
-              f"{cl['sim_s_per_wall_s_recording']:.1f} with --record"]  # fmt: skip
+    spread = {key: f"{min(cl[key + '_runs']):.1f}–{max(cl[key + '_runs']):.1f}"
+              for key in ("sim_s_per_wall_s", "sim_s_per_wall_s_recording")}  # fmt: skip
+    lines += ["", f"closed loop (proposed, 1 kHz): {cl['sim_s_per_wall_s']:.1f} simulated s per wall s "
+              f"({spread['sim_s_per_wall_s']}), {cl['sim_s_per_wall_s_recording']:.1f} with --record "
+              f"({spread['sim_s_per_wall_s_recording']}); medians of {len(cl['sim_s_per_wall_s_runs'])} runs each"]
     sw = r.get("sweep")
     if sw:
         lines.append(f"sweep ({sw['runs']} runs of {sw['run_s']:g} s): {sw['runs_per_s_1']:.2f} runs/s on 1 worker, "
