@@ -495,7 +495,9 @@ def _raise_priority(levels: int) -> bool:
     """Lower this thread's nice value by `levels` (Linux, needs CAP_SYS_NICE); False if not allowed.
 
     A browser on the same machine (Chromium raises its own compositor threads' priority as root) would
-    otherwise take the control thread's CPU time.
+    otherwise take the control thread's CPU time. Where the kernel groups CPU time by session (autogroup), the
+    nice value orders the thread only against its own session's threads, not a browser started in another
+    (docs/speed.md, December 19).
     """
     if levels <= 0 or not hasattr(os, "setpriority"):
         return False
