@@ -16,6 +16,7 @@ overlays the four μ, V and V̇ traces in the controllers' colours (`palette.py`
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -169,6 +170,9 @@ class TickBuffer:
         self._count += 1
         if (self._count - 1) % self.every:
             return False
+        if self._pending and tick.terms.layout.dtype is not self._pending[0][0].terms.layout.dtype:
+            self._chunks.append(tick_columns(self._pending))  # another arm (a robot switch): columns of its own width
+            self._pending = []
         self._pending.append((tick, tick.t if t is None else t, epsilon))
         self._size += 1
         if len(self._pending) >= BATCH:
@@ -182,13 +186,15 @@ class TickBuffer:
             return
         if self._pending:
             self._chunks.append(tick_columns(self._pending))
-        chunks = self._chunks
-        columns = {path: np.concatenate([chunk[path] for chunk in chunks]) for path in chunks[0]}
-        times = rr.TimeColumn(TIMELINE, duration=columns.pop(TIMELINE))
-        for path, values in columns.items():
-            values = rr.Scalars.columns(scalars=np.where(np.isfinite(values), values, np.nan))
-            for rec in recs:
-                rr.send_columns(self.prefix + path, indexes=[times], columns=values, recording=rec)
+        # Consecutive chunks of one arm's width are sent together (one run unless the robot was switched).
+        for _, run in itertools.groupby(self._chunks, key=lambda chunk: chunk["plots/tau"].shape[1]):
+            chunks = list(run)
+            columns = {path: np.concatenate([chunk[path] for chunk in chunks]) for path in chunks[0]}
+            times = rr.TimeColumn(TIMELINE, duration=columns.pop(TIMELINE))
+            for path, values in columns.items():
+                values = rr.Scalars.columns(scalars=np.where(np.isfinite(values), values, np.nan))
+                for rec in recs:
+                    rr.send_columns(self.prefix + path, indexes=[times], columns=values, recording=rec)
         self._pending, self._chunks, self._size = [], [], 0
 
 

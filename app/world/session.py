@@ -124,8 +124,9 @@ class Tick(NamedTuple):
 
 
 def stacked(vectors: Sequence[np.ndarray]) -> np.ndarray:
-    """Equal-length vectors (one a tick) as the rows of one array. One concatenate: for many small vectors half the
-    cost of `np.stack` or `np.array`, which handle each element on its own."""
+    """Vectors of one length (one a tick, of one arm) as the rows of one array. One concatenate: for many small
+    vectors half the cost of `np.stack` or `np.array`, which handle each element on its own (and check lengths,
+    which the callers' ticks share by construction)."""
     return np.concatenate(vectors).reshape(len(vectors), -1)
 
 
