@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun as rr
 from tests.webapp_helpers import free_port, rss_mb, rrd_times, start_app, wait_until
 
 SERVE_S = 60.0  # before the viewer connects
@@ -41,11 +42,11 @@ def test_a_late_viewer_gets_the_live_edge_and_a_long_recording_costs_no_memory(t
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         time.sleep(CONNECT_S)
         clock = app.loop.clock  # also the last tick the recording must hold
-        # It then writes out what it received (14–27 MB: the proxy's history, newest first); on the loaded CI host
-        # that took over 60 s. Cut short, its file ends mid-frame: what precedes the cut is what is checked.
+        # It then writes out what it received (~15 MB: the proxy's history, newest first): 0.3 s here, but over 90 s
+        # once on a loaded CI host. Cut short, its file ends mid-frame: what precedes the cut is what is checked.
         viewer.send_signal(signal.SIGINT)
         try:
-            viewer.wait(90)
+            viewer.wait(30)
         except subprocess.TimeoutExpired:
             viewer.kill()
             viewer.wait(10)
@@ -66,3 +67,25 @@ def test_a_late_viewer_gets_the_live_edge_and_a_long_recording_costs_no_memory(t
     t = rrd_times(recording, "/plots/mu")
     assert t[0] < recording_from + 0.5 and t[-1] >= clock - 2e-3  # from start to stop (the loop's own clock)
     np.testing.assert_allclose(np.diff(t), 1e-3, atol=2e-9)
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_a_file_cut_mid_frame_reads_up_to_the_cut(tmp_path: Path) -> None:
+    """The late viewer's file, its writer killed, still yields what it received before (rerun's reader alone
+    rejects the whole file)."""
+    path = tmp_path / "streamed.rrd"
+    rec = rr.RecordingStream("cut-file")
+    rec.save(str(path))
+    for block in range(20):  # 20 chunks of 50 rows, as the live stream sends them
+        t = 1e-3 * np.arange(50 * block, 50 * (block + 1))
+        rec.send_columns("plots/mu", indexes=[rr.TimeColumn("sim_time", duration=t)],
+                         columns=rr.Scalars.columns(scalars=np.cos(t)))  # fmt: skip
+    rec.flush()
+    full = rrd_times(path, "/plots/mu")
+    assert full.size == 1000
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2 + 1])
+    with pytest.raises(RuntimeError):
+        rrd_times(cut, "/plots/mu")
+    head = rrd_times(cut, "/plots/mu", truncated_ok=True)
+    assert 0 < head.size < full.size and np.array_equal(head, full[: head.size])

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -68,16 +70,23 @@ def rrd_contents(path: Path) -> tuple[dict[str, int], list[str]]:
 
 def rrd_times(path: Path, entity: str, timeline: str = "sim_time", truncated_ok: bool = False) -> np.ndarray:
     """The `timeline` values (s) of every row of `entity` in an `.rrd` file, in file order. `truncated_ok`: the
-    file's writer may have been killed mid-frame; keep what precedes the cut."""
-    import rerun.chunk
-
-    times: list[np.ndarray] = []
+    file's writer may have been killed mid-frame; read what precedes the cut. (Rerun's reader rejects such a file
+    whole, so its complete messages are first copied out by `rerun rrd filter --continue-on-error`.)"""
     try:
-        for chunk in rerun.chunk.RrdReader(str(path)).stream():
-            if str(chunk.entity_path) == entity and not chunk.is_static:
-                column = chunk.to_record_batch().column(timeline)
-                times.append(column.cast("int64").to_numpy() * 1e-9)  # duration, ns
+        return _rrd_times(path, entity, timeline)
     except RuntimeError:
         if not truncated_ok:
             raise
+    salvaged = path.with_name(f"{path.stem}-salvaged.rrd")
+    subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "filter", "--continue-on-error", "-o", str(salvaged),
+                    str(path)], check=True, capture_output=True)  # fmt: skip
+    return _rrd_times(salvaged, entity, timeline)
+
+
+def _rrd_times(path: Path, entity: str, timeline: str) -> np.ndarray:
+    import rerun.chunk
+
+    times = [chunk.to_record_batch().column(timeline).cast("int64").to_numpy() * 1e-9  # duration, ns
+             for chunk in rerun.chunk.RrdReader(str(path)).stream()
+             if str(chunk.entity_path) == entity and not chunk.is_static]  # fmt: skip
     return np.concatenate(times) if times else np.empty(0)
