@@ -11,10 +11,22 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from app.cli import main
+
 
 def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=timeout,
                           cwd=Path(__file__).resolve().parent.parent)  # fmt: skip
+
+
+def usage_error(capsys: pytest.CaptureFixture, *argv: str) -> str:
+    """The one stderr line of the command `argv`, which must exit with code 2. Run through `main` in this process
+    (the command's exit code is what `main` returns, checked through a real process once below), so that each bad
+    input does not cost an interpreter start."""
+    assert main(list(argv)) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
 
 
 @pytest.mark.parametrize(
@@ -42,12 +54,16 @@ def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         (["--compare", "--controller", "proposed"], "--compare"),
     ],
 )
-def test_bad_input_exits_2_with_one_line(args: list[str], option: str) -> None:
-    result = cli("run", "--duration", "0.01", *args) if "--duration" not in args else cli("run", *args)
+def test_bad_input_exits_2_with_one_line(args: list[str], option: str, capsys: pytest.CaptureFixture) -> None:
+    duration = [] if "--duration" in args else ["--duration", "0.01"]
+    assert option in usage_error(capsys, "run", *duration, *args)
+
+
+def test_the_command_exits_2_with_one_line_and_no_traceback() -> None:
+    result = cli("run", "--epsilon", "0")
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert option in lines[0] and "Traceback" not in result.stderr
+    assert len(lines) == 1 and "--epsilon" in lines[0] and "Traceback" not in result.stderr, result.stderr
 
 
 def test_diverging_run_writes_its_summary_and_exits_0(tmp_path: Path) -> None:

@@ -16,7 +16,7 @@ from app.palette import CONTROLLER_COLORS
 from app.studies.runspec import RunSpec, execute
 from controllers import CONTROLLER_NAMES
 
-from .test_cli import cli, scalar_series
+from .test_cli import cli, scalar_series, usage_error
 
 TIMING = {"wall_time_s", "step_time_us"}  # wall-clock figures: the only fields two identical runs may differ in
 
@@ -74,8 +74,7 @@ def test_paper_writes_figures_table_and_recording(tmp_path: Path) -> None:
     assert summaries["unconstrained"]["steps"] < 1000 == summaries["proposed"]["steps"]
 
 
-def test_paper_refuses_an_out_that_is_a_file(tmp_path: Path) -> None:
+def test_paper_refuses_an_out_that_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     target = tmp_path / "taken"
     target.write_text("not a directory")
-    out = cli("paper", "--out", str(target), "--duration", "0.1", "--quiet")
-    assert out.returncode == 2 and "--out" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert "--out" in usage_error(capsys, "paper", "--out", str(target), "--duration", "0.1", "--quiet")

@@ -10,11 +10,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from app.cli import main
 from app.world.plant import PlantError, PlantOptions, merge_point_mass
 from app.world.sim import Sim
 from tests.conftest import random_states
 from tests.gen3 import SCENE_XML
-from tests.test_cli import cli
+from tests.test_cli import usage_error
 
 
 def payload_as_a_child_body(mass: float) -> mujoco.MjModel:
@@ -100,17 +101,15 @@ def test_bad_options_name_their_field(field: str, value) -> None:
                                           (["--joint-damping", "-0.5"], "--joint-damping"),
                                           (["--joint-friction", "inf"], "--joint-friction"),
                                           (["--torque-limits", "kuka"], "--torque-limits")])  # fmt: skip
-def test_bad_plant_options_exit_2_naming_the_option(args: list[str], option: str) -> None:
-    result = cli("run", "--duration", "0.01", *args)
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and option in lines[0] and "Traceback" not in result.stderr
+def test_bad_plant_options_exit_2_naming_the_option(args: list[str], option: str,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    assert option in usage_error(capsys, "run", "--duration", "0.01", *args)
 
 
 def summary_of(tmp_path: Path, *args: str) -> dict:
+    """The summary `passivity-cbf run` writes, through its `main` in this process."""
     path = tmp_path / "summary.json"
-    result = cli("run", "--quiet", "--summary", str(path), *args)
-    assert result.returncode == 0, result.stderr
+    assert main(["run", "--quiet", "--summary", str(path), *args]) == 0
     return json.loads(path.read_text())
 
 

@@ -14,7 +14,7 @@ from app.studies.runspec import RunSpec, SpecError, execute
 from app.world.robots import ASSETS, RobotError, load_robot, robot_names
 from app.world.sim import Sim
 from controllers import RobotModel
-from tests.test_cli import cli
+from tests.test_cli import usage_error
 
 ROOT = Path(__file__).resolve().parents[1]
 WHEEL_CACHE = Path.home() / ".cache" / "passivity-cbf"  # robosuite's wheel, fetched from PyPI once
@@ -129,16 +129,16 @@ def test_what_the_code_cannot_drive_is_refused_in_one_line(tmp_path: Path, body:
     assert str(folder / "arm.xml") in str(caught.value) and "\n" not in str(caught.value)
 
 
-def test_a_two_link_arm_loads_and_bad_names_are_one_line(tmp_path: Path) -> None:
+def test_a_two_link_arm_loads_and_bad_names_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     folder = write_robot(tmp_path / "arm", '<joint name="b" axis="0 1 0"/>', MOTORS)
     assert load_robot(str(folder)).joint_names == ("a", "b")
     assert load_robot(str(folder / "arm.xml")).mjcf == folder / "arm.xml"  # an MJCF file with robot.toml beside
     with pytest.raises(SpecError, match="unknown robot 'nosuch'"):
         RunSpec(robot="nosuch")
-    r = cli("run", "--robot", "nosuch", "--duration", "0.01")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--robot" in r.stderr and "gen3, panda" in r.stderr
-    r = cli("run", "--robot", "panda", "--torque-limits", "gen3", "--duration", "0.01")
-    assert r.returncode == 2 and "another robot's motors" in r.stderr
+    line = usage_error(capsys, "run", "--robot", "nosuch", "--duration", "0.01")
+    assert "--robot" in line and "gen3, panda" in line
+    assert "another robot's motors" in usage_error(capsys, "run", "--robot", "panda", "--torque-limits", "gen3",
+                                                   "--duration", "0.01")  # fmt: skip
 
 
 @pytest.mark.slow
