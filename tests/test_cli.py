@@ -1,4 +1,5 @@
-"""`passivity-cbf run` through the real command line: bad input, divergence, summaries, recordings."""
+"""`passivity-cbf run` through the real command line (bad input through its `main`, in-process): bad input, divergence,
+summaries, recordings."""
 
 from __future__ import annotations
 
