@@ -1,5 +1,5 @@
-"""`passivity-cbf run` through the real command line (bad input through its `main`, in-process): bad input, divergence,
-summaries, recordings."""
+"""`passivity-cbf run` from the command line: bad input (through its `main`, in this process), and divergence,
+summaries and recordings (through the real command)."""
 
 from __future__ import annotations
 
