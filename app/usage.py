@@ -41,7 +41,7 @@ def check_writable(path: Path, option: str) -> None:
 # 10th it drew the plots within 31 s (48 s after 10 min). The proxy drops the oldest data beyond its limit, so
 # its memory stays bounded however long the app serves.
 DEFAULT_LIVE_EVERY = 10
-DEFAULT_RERUN_MEMORY = "25MB"  # late viewers' history: minutes of the stream (~47 kB/s at 100 Hz as an .rrd file)
+DEFAULT_RERUN_MEMORY = "25MB"  # late viewers' history: ~2 minutes of the stream (~0.21 MB/s at 100 Hz as an .rrd file)
 _MEMORY_LIMIT = re.compile(r"(\d+(\.\d*)?) ?(B|kB|KiB|MB|MiB|GB|GiB|TB|TiB|%)")
 
 

@@ -24,8 +24,8 @@ RECORDING_RSS_MB = 20.0
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the headless viewer's --save file
 def test_a_late_viewer_gets_the_live_edge_and_a_long_recording_costs_no_memory(tmp_path: Path) -> None:
     started = time.monotonic()
-    # 15 MB of proxy history (~40 s of the live stream, more than the 30 s checked below): with the default
-    # 25 MB the late viewer had 14-27 MB to take in and write out, which on the loaded CI host outlasted 90 s.
+    # 15 MB of proxy history (it held the whole first minute of the live stream, more than the 30 s checked
+    # below): with the default 25 MB the late viewer had more to take in and write out on a loaded CI host.
     app = start_app(tmp_path / "recordings", rerun=True, rerun_memory="15MB")
     received = tmp_path / "late-viewer.rrd"
     viewer = None
