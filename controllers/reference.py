@@ -45,7 +45,11 @@ class ReferenceState(NamedTuple):
         return cls(R=np.array(R, dtype=float), p=np.array(p, dtype=float), xi=np.zeros(6))
 
     def integrate(self, u_r: np.ndarray, dt: float) -> ReferenceState:
-        """One semi-implicit Euler step: ξ += u dt, p += v dt, R ← Exp(ω dt) R."""
+        """One period of u_r held constant (the controller's zero-order hold): ξ += u dt, and the pose moves with
+        the period's mean twist ξ̄ = ξ + ½ u dt, p += v̄ dt (exact for the double integrator), R ← Exp(ω̄ dt) R
+        (exact to second order). The arm moves with its own mean velocity over the period; a semi-implicit step
+        (p += v_next dt) put the reference ½ u dt² ahead of that every period: with the arm and the reference moving
+        together at ~1 m/s that is power of the damping's size (docs/guarantees.md, the undisturbed ledger)."""
         return ReferenceState(*integrate_kernel(self.R, self.p, self.xi, np.asarray(u_r, dtype=float), dt))
 
 
@@ -110,7 +114,8 @@ def _limited_input(xi, u, max_speed, max_rate, gain):  # noqa: ANN001, ANN202
 @kernel
 def integrate_kernel(R, p, xi, u_r, dt):  # noqa: ANN001, ANN202
     xi_next = xi + u_r * dt
-    return mat_mat(exp3(xi_next[3:] * dt), R), p + xi_next[:3] * dt, xi_next
+    mean = 0.5 * (xi + xi_next)
+    return mat_mat(exp3(mean[3:] * dt), R), p + mean[:3] * dt, xi_next
 
 
 @kernel

@@ -32,15 +32,25 @@ def test_exp3_and_log3_match_pinocchio(angle: float) -> None:
         assert np.abs(pin.exp3(ours) - R).max() <= 1e-14
 
 
-def test_reference_step_and_nominal_input_match_the_pinocchio_formulas() -> None:
+def _held(ref: ReferenceState, u_r: np.ndarray, dt: float, n: int = 2000) -> np.ndarray:
+    """R after dt with ω(t) = ω_r + t α held: Ṙ = [ω(t)] R in n exact-exponential substeps (midpoint ω each)."""
+    R, h = ref.R, dt / n
+    for k in range(n):
+        R = pin.exp3((ref.xi[3:] + (k + 0.5) * h * u_r[3:]) * h) @ R
+    return R
+
+
+def test_reference_step_is_the_zero_order_hold_and_nominal_input_matches_pinocchio() -> None:
+    """One period of u_r held: ξ and p exactly as the double integrator moves (p + v dt + ½ u dt²), R as Ṙ = [ω]R
+    integrated finely (to O(dt³), ~1e-10 here). The semi-implicit step this replaced was off by ½ u dt² (~5e-7)."""
     rng = np.random.default_rng(3)
     for _ in range(20):
         ref = ReferenceState(pin.exp3(rng.normal(size=3)), rng.normal(size=3), rng.normal(size=6))
         goal = Goal(pin.exp3(rng.normal(size=3)), rng.normal(size=3))
         u_r, dt = rng.normal(size=6), 1e-3
-        xi = ref.xi + u_r * dt
         step = ref.integrate(u_r, dt)
-        assert np.allclose(step.xi, xi, rtol=0, atol=1e-15) and np.allclose(step.p, ref.p + xi[:3] * dt, atol=1e-15)
-        assert np.allclose(step.R, pin.exp3(xi[3:] * dt) @ ref.R, atol=1e-15)
+        assert np.allclose(step.xi, ref.xi + u_r * dt, rtol=0, atol=1e-15)
+        assert np.allclose(step.p, ref.p + ref.xi[:3] * dt + 0.5 * u_r[:3] * dt**2, rtol=0, atol=1e-15)
+        assert np.abs(step.R - _held(ref, u_r, dt)).max() <= 1e-9
         error = np.concatenate([ref.p - goal.p, pin.log3(ref.R @ goal.R.T)])
         assert np.allclose(nominal_input(ref, goal, 2.0, 3.0), -2.0 * error - 3.0 * ref.xi, atol=1e-12)
