@@ -44,6 +44,12 @@ observer's estimate of the external torque, demands capped at what the motors de
     torque box (optional)          |M q̈ + C v + g| ≤ τ_max
     passivity (proposed only)      V̇(q̈, u_r) ≤ 0 in the model, divided by ‖x̃̇‖ and dropped below a tiny ‖x̃̇‖
     reference speeds (proposed)    v_r·u_lin ≤ ½ γ (s_v² − |v_r|²), ω_r·u_ang ≤ ½ γ (s_ω² − |ω_r|²) (reference.py)
+    the hold (proposed, as cuts)   V̇ at the period's mean relative velocity ≤ 0 (`hold_cut`), after the solve
+
+The hold. V̇ ≤ 0 at the sample leaves V free to rise over the period the decision is held, by ½ dt² x̃̈ᵀ(Λx̃̈ + f)
+to second order. Where a barrier row and the V̇ row bound together at small x̃̇ (a joint at its range against an
+unreachable goal), the decision reversed x̃̇ every period (x̃̈ ≈ −2x̃̇/dt, mostly Λ-orthogonal to x̃̇, which the V̇
+row cannot see) and V rose 1.2e-4 J in 3 s with V̇ = 0 at every sample. The hold row's cuts bring that to 6e-6 J.
 
 The reference's speed limits as rows. The standard QP's reference runs on u_nom, which is projected onto them;
 the proposed QP's u_r is free, and where rows bind it follows the arm (the objective's first block is cheapest
@@ -87,16 +93,19 @@ from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
 from .base import Command, Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
 from .jit import kernel
-from .linalg import a_bt, cholesky, dot, mat_mat, mat_vec
+from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec
 from .observer import MomentumObserver, filter_gain, observe
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
-from .qp import PROJECTION_TOL, QpSolution, QpSolver, projected, whiten
+from .qp import PROJECTION_TOL, QpSolution, QpSolver, Whitened, projected, whiten
 from .reference import Goal, ReferenceState, integrate_kernel, nominal_input, reference_input_kernel
 from .robot import Terms
 from .sampling import sampled_damping, sampled_null_damping
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
+# The hold row (`hold_cut`): at most this many cuts a tick, until the hold's mean V̇ is at most HOLD_TOL (W; 3e-8 J
+# over a 3 s run, against the 1e-5 J that the ledger's criterion allows an undisturbed one).
+HOLD_CUTS, HOLD_TOL = 4, 1e-8
 _GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
           "joint_margin", "vdot_row_min_speed", "max_joint_speed", "joint_speed_gain", "ref_max_speed", "ref_max_rate",
           "ref_speed_gain")  # `_problem`'s order  # fmt: skip
@@ -153,9 +162,9 @@ class TaskQP(Controller):
     def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                 tau_ext: np.ndarray) -> tuple:  # fmt: skip
         """The QP (`Whitened`), each row's violation penalty for the fallback solve, V, V̇ as an affine function of x
-        ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the row layout (index of the V̇
-        row or −1, end of the joint-range rows), whether any barrier demand was capped, and whether the
-        manipulability barrier is degenerate."""
+        ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the hold row's data (x̃̇ and
+        f = e + ΛQJ̄x̃̇, (12,); `hold_cut`), the row layout (index of the V̇ row or −1, end of the joint-range rows),
+        whether any barrier demand was capped, and whether the manipulability barrier is degenerate."""
         return _problem(*self._problem_args(terms, reference, u_nom, params, tau_ext))
 
     def _problem_args(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
@@ -218,7 +227,8 @@ class TaskQP(Controller):
                       tau_ext: np.ndarray) -> Decision:  # fmt: skip
         """The tick `_decide` leaves to Python: a degenerate barrier (the recovery law), a problem the projection
         declines (piqp, then its soft fallback) or one that is not finite."""
-        qp_data, penalties, V, vdot, rows, capped, degenerate = self.problem(terms, reference, u_nom, params, tau_ext)
+        qp_data, penalties, V, vdot, hold, rows, capped, degenerate = self.problem(terms, reference, u_nom, params,
+                                                                                   tau_ext)  # fmt: skip
         # Recover from a degenerate start until μ ≥ ε (handing back earlier, where Λ is still huge along the
         # lost directions, makes eq. 9's forces explode).
         self.recovering = (self.recovering or degenerate) and terms.mu < params.epsilon
@@ -234,11 +244,34 @@ class TaskQP(Controller):
             relaxed = True
         if not qp.solved:
             return unsolved(terms, qp)
+        passive_hold = False
+        if self.reference_input and not relaxed:
+            qp, passive_hold = self._held(qp, qp_data, terms, vdot, hold)
         qdd, u_r, tau, Vdot, tau_finite, cbf_active, passivity_active, joints_active, speed_active = _unpack(
             qp.x, qp.duals, terms.packed, terms.layout.dtype, u_nom, vdot, rows, ACTIVE_MULTIPLIER
         )
-        return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active, relaxed, joints_active,
-                        speed_active)  # fmt: skip
+        return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active or passive_hold, relaxed,
+                        joints_active, speed_active)  # fmt: skip
+
+    def _held(self, qp: QpSolution, w: Whitened, terms: Terms, vdot: np.ndarray,
+              hold: np.ndarray) -> tuple[QpSolution, bool]:  # fmt: skip
+        """`_decide`'s hold cuts on a solution piqp found: each cut joins the rows and the problem is solved again
+        (`hold_cut`). A cut that leaves the rows without a solution is dropped with the rest (the solution before it
+        stands). Returns the solution and whether a cut binds."""
+        binds = False
+        for _ in range(HOLD_CUTS):
+            g, row, bound, violated = hold_cut(terms.packed, terms.layout.dtype, hold, vdot, self.control_period, w.L,
+                                               w.x0, qp.x)  # fmt: skip
+            if not g > HOLD_TOL:
+                break
+            cut = w._replace(G=np.vstack((w.G, row[None, :])), h=np.append(w.h, bound),
+                             violated=np.append(w.violated, violated), working=np.append(w.working, True))  # fmt: skip
+            solution = self.solver.solve_least_squares(cut)
+            if not solution.solved:
+                break
+            w, binds = cut, binds or solution.duals[-1] > ACTIVE_MULTIPLIER
+            qp = solution._replace(duals=solution.duals[: qp.duals.shape[0]])
+        return qp, binds
 
 
 def recovery_step(terms: Terms, reference: ReferenceState, params: Params, posture: np.ndarray,
@@ -269,7 +302,7 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
      g_speed, ref_speed, ref_rate, g_ref) = gains  # fmt: skip
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
-    xdot, _, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
+    xdot, e, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
         packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang
     )
     n = nv + 6 if reference_input else nv
@@ -338,12 +371,15 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     vdot[:nv] = a_qdd
     vdot[nv : nv + 6] = a_ur
     vdot[nv + 6] = b_vdot
+    hold = np.empty(12)  # x̃̇ and f = e + Λ Q J̄ x̃̇, for the hold row (`hold_cut`)
+    hold[:6] = xdot
+    hold[6:] = e + mat_vec(t.Lambda, mat_vec(t.Q, mat_vec(t.Jbar, xdot)))
     always = np.zeros(m, dtype=np.bool_)  # the manipulability and V̇ rows bind together on most barrier ticks
     always[0] = True
     if with_vdot:
         always[m - 1] = True
     rows = (m - 1 if with_vdot else -1, m_q, m_speed)  # the V̇ row's index (or −1), the ends of the range and speed rows
-    return whiten(A, b, G, h, always), penalties, V, vdot, rows, capped or capped_q or capped_n, degenerate
+    return whiten(A, b, G, h, always), penalties, V, vdot, hold, rows, capped or capped_q or capped_n, degenerate
 
 
 @kernel
@@ -355,9 +391,9 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
     binding, relaxed, number of rows); decided is False, and nothing is written, where the barrier is degenerate,
     the data are not finite or the projection cannot certify its answer: Python then takes the step
     (`TaskQP._control_slow`)."""
-    w, _, V, vdot, rows, capped, degenerate = _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower,
-                                                       upper, dt, reference_input, tau_ext, tau_cap, tau_max,
-                                                       torque_rows)  # fmt: skip
+    w, _, V, vdot, hold, rows, capped, degenerate = _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains,
+                                                             lower, upper, dt, reference_input, tau_ext, tau_cap,
+                                                             tau_max, torque_rows)  # fmt: skip
     m = w.h.shape[0]
     nv = packed.view(layout)[0].v.shape[0]
     if degenerate or not w.finite or out.shape[0] < 2 * nv + 6 + m:
@@ -365,8 +401,24 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
     ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, tol)
     if not ok:
         return False, V, 0.0, False, False, False, False, False, capped, m
+    binds = False  # a hold cut binds
+    if reference_input:
+        G, h, violated = w.G, w.h, w.violated
+        for _ in range(HOLD_CUTS):
+            g, row, bound, x0_violates = hold_cut(packed, layout, hold, vdot, dt, w.L, w.x0, x)
+            if not g > HOLD_TOL:
+                break
+            k = h.shape[0]
+            G_cut, h_cut, violated_cut = np.empty((k + 1, x.shape[0])), np.empty(k + 1), np.empty(k + 1, np.bool_)
+            G_cut[:k], h_cut[:k], violated_cut[:k] = G, h, violated
+            G_cut[k], h_cut[k], violated_cut[k] = row, bound, x0_violates
+            ok, x, all_duals = projected(w.L, w.x0, violated_cut, G_cut, h_cut, w.c, tol)
+            if not ok:
+                return False, V, 0.0, False, False, False, False, False, capped, m
+            G, h, violated, duals, binds = G_cut, h_cut, violated_cut, all_duals[:m], binds or all_duals[k] > active
     qdd, u_r, tau, Vdot, tau_finite, cbf, passive, joints, speeds = _unpack(x, duals, packed, layout, u_nom, vdot,
                                                                             rows, active)  # fmt: skip
+    passive = passive or binds
     out[:nv] = qdd
     out[nv : nv + 6] = u_r
     out[nv + 6 : 2 * nv + 6] = tau
@@ -408,6 +460,39 @@ def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, config, referenc
         out[tail + nv + 15 : tail + nv + 18] = p
         out[tail + nv + 18 : tail + nv + 24] = xi
     return figures
+
+
+@kernel
+def hold_cut(packed, layout, hold, vdot, dt, L, x0, x):  # noqa: ANN001, ANN201
+    """The hold row at a decision x = (q̈, u_r): V̇ at the period's mean relative velocity,
+
+        g(x) = (x̃̇ + ½ dt x̃̈)ᵀ (Λ x̃̈ + f) = V̇(x) + ½ dt x̃̈ᵀ (Λ x̃̈ + f),   x̃̈ = J q̈ + J̇ v − u_r,  f = e + Λ Q J̄ x̃̇,
+
+    V's change over one held period divided by dt, to second order (the sample's V̇ is its first). g is convex
+    (Λ ≻ 0), so g ≤ 0 is a ball in x̃̈, which a linear row cannot state; its tangent at x (Kelley's cut),
+    ∇g(x)·(x' − x) ≤ −g(x), holds wherever g ≤ 0 does, so the cut never makes the problem infeasible. Returns
+    g(x), the cut as a whitened unit row and bound, and whether the unconstrained minimiser x0 violates it."""
+    t = packed.view(layout)[0]
+    nv = t.v.shape[0]
+    n = x.shape[0]
+    xdot, f = hold[:6], hold[6:]
+    xdd = mat_vec(t.J, x[:nv]) + t.Jdot_v - x[nv:]
+    Lambda_xdd = mat_vec(t.Lambda, xdd)
+    g = dot(vdot[:n], x) + vdot[n] + 0.5 * dt * dot(xdd, Lambda_xdd + f)
+    w = 0.5 * dt * (2.0 * Lambda_xdd + f)  # ½ dt (2 Λ x̃̈ + f): the second-order part's gradient in x̃̈
+    grad = vdot[:n].copy()
+    grad[:nv] += mat_vec(t.J.T, w)
+    grad[nv:] -= w
+    bound = dot(grad, x) - g
+    x0_violates = dot(grad, x0) > bound + 1e-12 * (1.0 + abs(bound))
+    column = np.empty((n, 1))
+    column[:, 0] = grad
+    row = forward_solve(L, column)[:, 0]  # (G L⁻ᵀ)ᵀ = L⁻¹ Gᵀ, as `whiten`
+    norm = np.sqrt(dot(row, row))
+    if norm > 0.0:
+        row /= norm
+        bound /= norm
+    return g, row, bound, x0_violates
 
 
 @kernel

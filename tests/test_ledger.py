@@ -21,7 +21,7 @@ from app.world.drag import Spring
 from app.world.plant import PlantOptions
 from app.world.robots import Scenario, get_scenario
 from app.world.session import RELEASE, Session
-from controllers import RobotModel
+from controllers import Goal, RobotModel
 from tests.gen3 import Q0_PAPER, ROBOT_XML
 
 
@@ -148,3 +148,17 @@ def test_proposed_stays_passive_under_the_guarantee_tests_60_N_pushes(scenario: 
     assert not summary["diverged"], summary["divergence"]
     assert summary["max_abs_supplied_energy"] > 10.0
     assert summary["max_passivity_margin_rel"] <= 1e-2
+
+
+def test_a_joint_range_held_against_an_unreachable_goal_creates_no_energy() -> None:
+    """Undisturbed, 3 s: joint 6 at its range's barrier while the goal (1.6 m up) pulls. The range row and the V̇ row
+    bound on ~2,700 ticks with V̇ = 0 at every sample, while x̃̇ reversed every period and V rose 1.2e-4 J; the hold
+    row (controllers/task_qp.py `hold_cut`) keeps V's change over each period ≤ 0 to second order. The bound is
+    the ledger criterion's: 1 % of the 1 mJ floor."""
+    session = Session(get_scenario("reachable"))
+    session.request(goal=Goal.from_rpy([np.pi, 0.0, -2.252], [0.107, 0.023, 1.620]))
+    passive = []
+    summary = run(session, 3.0, on_tick=lambda tick: passive.append(tick.command.passivity_active))
+    assert not summary["diverged"] and session.ledger.supplied == 0.0
+    assert sum(passive) > 1000  # the rows bind: the case is the cycle, not a goal that lets them go
+    assert summary["max_passivity_margin"] <= 1e-5
