@@ -279,6 +279,7 @@ def test_a_run_that_raises_is_an_error_row_and_is_not_retried() -> None:
         (["--push", "-5"], "--push"),
         (["--workers", "0"], "--workers"),
         (["--duration", "0"], "--duration"),
+        (["--sim-dt", "-1"], "--sim-dt"),
         (["--controllers", "pid"], "--controllers"),
     ],
 )

@@ -63,6 +63,8 @@ def add_parser(sub: argparse._SubParsersAction, finite) -> None:
                    help="clamp the plant's motors at these actuators' torque limits")
     p.add_argument("--qp-torque-limits", action="store_true", help="the QP controllers keep |τ| within the motor limits")
     p.add_argument("--duration", type=finite, default=10.0, help="simulated time per run, s (default 10)")
+    p.add_argument("--sim-dt", type=finite, default=RunSpec.sim_dt,
+                   help=f"largest plant step, s (default {RunSpec.sim_dt:g}): the plant takes a whole number a tick")
     p.add_argument("--seed", type=int, default=0, help="seed of the random goals and push directions")
     p.add_argument("--robot", nargs="+", default=[DEFAULT_ROBOT], metavar="NAME|PATH",
                    help=f"arms, each a name under assets/ or a robot folder (default {DEFAULT_ROBOT})")
@@ -102,7 +104,7 @@ def tasks_from_args(args: argparse.Namespace) -> list[Task]:
     axes = {name: list(dict.fromkeys(getattr(args, "controllers" if name == "controller" else name)))
             for name in AXES}  # fmt: skip
     try:
-        base = RunSpec(robot=args.robot[0], scenario=args.scenario, duration=args.duration,
+        base = RunSpec(robot=args.robot[0], scenario=args.scenario, duration=args.duration, sim_dt=args.sim_dt,
                        torque_limits=args.torque_limits, qp_torque_limits=args.qp_torque_limits)  # fmt: skip
         return build_tasks(base, goals, axes, args.seed)
     except SpecError as err:
