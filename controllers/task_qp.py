@@ -44,7 +44,7 @@ observer's estimate of the external torque, demands capped at what the motors de
     torque box (optional)          |M q̈ + C v + g| ≤ τ_max
     passivity (proposed only)      V̇(q̈, u_r) ≤ 0 in the model, divided by ‖x̃̇‖ and dropped below a tiny ‖x̃̇‖
     reference speeds (proposed)    v_r·u_lin ≤ ½ γ (s_v² − |v_r|²), ω_r·u_ang ≤ ½ γ (s_ω² − |ω_r|²) (reference.py)
-    the hold (proposed, as cuts)   V̇ at the period's mean relative velocity ≤ 0 (`hold_cut`), after the solve
+    the hold (proposed, as cuts)   V̇ at the period's mean relative velocity ≤ 0 (`hold_value`), after the solve
 
 The hold. V̇ ≤ 0 at the sample leaves V free to rise over the period the decision is held, by ½ dt² x̃̈ᵀ(Λx̃̈ + f)
 to second order. Where a barrier row and the V̇ row bound together at small x̃̇ (a joint at its range against an
@@ -103,7 +103,7 @@ from .robot import Terms
 from .sampling import sampled_damping, sampled_null_damping
 
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
-# The hold row (`hold_cut`): at most this many cuts a tick, until the hold's mean V̇ is at most HOLD_TOL (W; 3e-8 J
+# The hold row (`hold_value`): at most this many cuts a tick, until the hold's mean V̇ is at most HOLD_TOL (W; 3e-8 J
 # over a 3 s run, against the 1e-5 J that the ledger's criterion allows an undisturbed one).
 HOLD_CUTS, HOLD_TOL = 4, 1e-8
 _GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
@@ -163,8 +163,9 @@ class TaskQP(Controller):
                 tau_ext: np.ndarray) -> tuple:  # fmt: skip
         """The QP (`Whitened`), each row's violation penalty for the fallback solve, V, V̇ as an affine function of x
         ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the hold row's data (x̃̇ and
-        f = e + ΛQJ̄x̃̇, (12,); `hold_cut`), the row layout (index of the V̇ row or −1, end of the joint-range rows),
-        whether any barrier demand was capped, and whether the manipulability barrier is degenerate."""
+        f = e + ΛQJ̄x̃̇, (12,), zeros for the standard QP; `hold_value`), the row layout (index of the V̇ row or −1,
+        end of the joint-range rows), whether any barrier demand was capped, and whether the manipulability barrier
+        is degenerate."""
         return _problem(*self._problem_args(terms, reference, u_nom, params, tau_ext))
 
     def _problem_args(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
@@ -256,14 +257,14 @@ class TaskQP(Controller):
     def _held(self, qp: QpSolution, w: Whitened, terms: Terms, vdot: np.ndarray,
               hold: np.ndarray) -> tuple[QpSolution, bool]:  # fmt: skip
         """`_decide`'s hold cuts on a solution piqp found: each cut joins the rows and the problem is solved again
-        (`hold_cut`). A cut that leaves the rows without a solution is dropped with the rest (the solution before it
-        stands). Returns the solution and whether a cut binds."""
+        (`hold_value`, `hold_cut`). A cut that leaves the rows without a solution is dropped with the rest (the
+        solution before it stands). Returns the solution and whether a cut binds."""
         binds = False
         for _ in range(HOLD_CUTS):
-            g, row, bound, violated = hold_cut(terms.packed, terms.layout.dtype, hold, vdot, self.control_period, w.L,
-                                               w.x0, qp.x)  # fmt: skip
+            g, grad = hold_value(terms.packed, terms.layout.dtype, hold, vdot, self.control_period, qp.x)
             if not g > HOLD_TOL:
                 break
+            row, bound, violated = hold_cut(w.L, w.x0, qp.x, g, grad)
             cut = w._replace(G=np.vstack((w.G, row[None, :])), h=np.append(w.h, bound),
                              violated=np.append(w.violated, violated), working=np.append(w.working, True))  # fmt: skip
             solution = self.solver.solve_least_squares(cut)
@@ -371,9 +372,10 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     vdot[:nv] = a_qdd
     vdot[nv : nv + 6] = a_ur
     vdot[nv + 6] = b_vdot
-    hold = np.empty(12)  # x̃̇ and f = e + Λ Q J̄ x̃̇, for the hold row (`hold_cut`)
-    hold[:6] = xdot
-    hold[6:] = e + mat_vec(t.Lambda, mat_vec(t.Q, mat_vec(t.Jbar, xdot)))
+    hold = np.zeros(12)  # x̃̇ and f = e + Λ Q J̄ x̃̇, for the hold row (`hold_value`; proposed only)
+    if reference_input:
+        hold[:6] = xdot
+        hold[6:] = e + mat_vec(t.Lambda, mat_vec(t.Q, mat_vec(t.Jbar, xdot)))
     always = np.zeros(m, dtype=np.bool_)  # the manipulability and V̇ rows bind together on most barrier ticks
     always[0] = True
     if with_vdot:
@@ -405,9 +407,10 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
     if reference_input:
         G, h, violated = w.G, w.h, w.violated
         for _ in range(HOLD_CUTS):
-            g, row, bound, x0_violates = hold_cut(packed, layout, hold, vdot, dt, w.L, w.x0, x)
+            g, grad = hold_value(packed, layout, hold, vdot, dt, x)
             if not g > HOLD_TOL:
                 break
+            row, bound, x0_violates = hold_cut(w.L, w.x0, x, g, grad)
             k = h.shape[0]
             G_cut, h_cut, violated_cut = np.empty((k + 1, x.shape[0])), np.empty(k + 1), np.empty(k + 1, np.bool_)
             G_cut[:k], h_cut[:k], violated_cut[:k] = G, h, violated
@@ -463,15 +466,15 @@ def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, config, referenc
 
 
 @kernel
-def hold_cut(packed, layout, hold, vdot, dt, L, x0, x):  # noqa: ANN001, ANN201
-    """The hold row at a decision x = (q̈, u_r): V̇ at the period's mean relative velocity,
+def hold_value(packed, layout, hold, vdot, dt, x):  # noqa: ANN001, ANN201
+    """The hold row at a decision x = (q̈, u_r): V̇ at the period's mean relative velocity and its gradient,
 
         g(x) = (x̃̇ + ½ dt x̃̈)ᵀ (Λ x̃̈ + f) = V̇(x) + ½ dt x̃̈ᵀ (Λ x̃̈ + f),   x̃̈ = J q̈ + J̇ v − u_r,  f = e + Λ Q J̄ x̃̇,
 
     V's change over one held period divided by dt, to second order (the sample's V̇ is its first). g is convex
-    (Λ ≻ 0), so g ≤ 0 is a ball in x̃̈, which a linear row cannot state; its tangent at x (Kelley's cut),
-    ∇g(x)·(x' − x) ≤ −g(x), holds wherever g ≤ 0 does, so the cut never makes the problem infeasible. Returns
-    g(x), the cut as a whitened unit row and bound, and whether the unconstrained minimiser x0 violates it."""
+    (Λ ≻ 0), so g ≤ 0 is a ball in x̃̈, which a linear row cannot state; its tangent at x (Kelley's cut,
+    `hold_cut`), ∇g(x)·(x' − x) ≤ −g(x), holds wherever g ≤ 0 does, so the cut never makes the problem
+    infeasible. Evaluated every tick; the cut is built only where g exceeds HOLD_TOL."""
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     n = x.shape[0]
@@ -483,6 +486,14 @@ def hold_cut(packed, layout, hold, vdot, dt, L, x0, x):  # noqa: ANN001, ANN201
     grad = vdot[:n].copy()
     grad[:nv] += mat_vec(t.J.T, w)
     grad[nv:] -= w
+    return g, grad
+
+
+@kernel
+def hold_cut(L, x0, x, g, grad):  # noqa: ANN001, ANN201
+    """The tangent of the hold row at x (g and ∇g from `hold_value`) as a whitened unit row and bound, as `whiten`
+    makes the others, and whether the unconstrained minimiser x0 violates it."""
+    n = x.shape[0]
     bound = dot(grad, x) - g
     x0_violates = dot(grad, x0) > bound + 1e-12 * (1.0 + abs(bound))
     column = np.empty((n, 1))
@@ -492,7 +503,7 @@ def hold_cut(packed, layout, hold, vdot, dt, L, x0, x):  # noqa: ANN001, ANN201
     if norm > 0.0:
         row /= norm
         bound /= norm
-    return g, row, bound, x0_violates
+    return row, bound, x0_violates
 
 
 @kernel

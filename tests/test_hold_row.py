@@ -1,4 +1,4 @@
-"""The proposed QP's hold row (controllers/task_qp.py `hold_cut`): V̇ at the period's mean relative velocity.
+"""The proposed QP's hold row (controllers/task_qp.py `hold_value`, `hold_cut`): V̇ at the period's mean relative velocity.
 
 Checked against an independent source, MuJoCo: the arm driven over one control period by the decision's torque
 (held, in fine plant steps: the arm's own continuous motion) and the reference by its zero-order-hold step, V's
@@ -14,7 +14,7 @@ import pytest
 from app.world.sim import Sim
 from controllers import Goal, Params, ReferenceState, RobotModel, make_controller
 from controllers.passivity import task_error
-from controllers.task_qp import hold_cut
+from controllers.task_qp import hold_cut, hold_value
 from tests.conftest import random_states
 from tests.gen3 import Q0_PAPER, SCENE_XML
 
@@ -35,7 +35,8 @@ def _setup(robot: RobotModel, q: np.ndarray, v: np.ndarray, rng: np.random.Gener
 
 
 def _g(terms, w, vdot, hold, x: np.ndarray) -> tuple[float, np.ndarray, float]:
-    g, row, bound, _ = hold_cut(terms.packed, terms.layout.dtype, hold, vdot, DT, w.L, w.x0, x)
+    g, grad = hold_value(terms.packed, terms.layout.dtype, hold, vdot, DT, x)
+    row, bound, _ = hold_cut(w.L, w.x0, x, g, grad)
     return g, row, bound
 
 

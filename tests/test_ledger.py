@@ -153,7 +153,7 @@ def test_proposed_stays_passive_under_the_guarantee_tests_60_N_pushes(scenario: 
 def test_a_joint_range_held_against_an_unreachable_goal_creates_no_energy() -> None:
     """Undisturbed, 3 s: joint 6 at its range's barrier while the goal (1.6 m up) pulls. The range row and the V̇ row
     bound on ~2,700 ticks with V̇ = 0 at every sample, while x̃̇ reversed every period and V rose 1.2e-4 J; the hold
-    row (controllers/task_qp.py `hold_cut`) keeps V's change over each period ≤ 0 to second order. The bound is
+    row (controllers/task_qp.py `hold_value`) keeps V's change over each period ≤ 0 to second order. The bound is
     the ledger criterion's: 1 % of the 1 mJ floor."""
     session = Session(get_scenario("reachable"))
     session.request(goal=Goal.from_rpy([np.pi, 0.0, -2.252], [0.107, 0.023, 1.620]))
