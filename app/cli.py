@@ -19,6 +19,7 @@ from .usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_w
 from .warmup import ensure_compiled
 from .world.plant import TORQUE_LIMIT_SETS, PlantOptions
 from .world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, robot_names
+from .world.sim import INTEGRATORS
 
 if TYPE_CHECKING:
     from .studies.experiment import Push
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_finite, default=10.0, help="simulated time, s (default 10)")
     run.add_argument("--control-rate", type=_finite, default=1000.0, help="control rate, Hz (default 1000)")
     run.add_argument("--sim-dt", type=_finite, default=0.001, help="largest plant step, s (default 0.001)")
+    _add_integrator_option(run)
     run.add_argument("--push", nargs="+", type=_finite, action="append", metavar="T FX FY FZ [DURATION]",
                      help="a world-frame force (N) on the tool from simulated time T (s) for DURATION s "
                           "(default 0.2); repeatable")  # fmt: skip
@@ -126,6 +128,12 @@ def _add_param_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--kd-ref", type=_finite, default=defaults.kd_ref, help="reference PD damping K_D^ref, 1/s")
 
 
+def _add_integrator_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--integrator", choices=INTEGRATORS, default=INTEGRATORS[0],
+                        help="how MuJoCo steps the plant: semi-implicit Euler (default) or fourth-order Runge-Kutta, "
+                             "~3.5× the plant step's cost; its integration error is energy the passivity ledger sees")  # fmt: skip
+
+
 def _add_plant_options(parser: argparse.ArgumentParser) -> None:
     """Model error and torque limits of the simulated plant only (the controller's model is unchanged)."""
     parser.add_argument("--payload", type=_finite, default=0.0, metavar="KG", help="point mass at the tool site, kg")
@@ -172,7 +180,7 @@ def run_spec(args: argparse.Namespace) -> RunSpec:
                        goal_position=args.goal,
                        goal_rpy=args.goal_rpy, epsilon=args.epsilon, w1=args.w1, w2=args.w2, kp_ref=args.kp_ref,
                        kd_ref=args.kd_ref, duration=args.duration, control_rate=args.control_rate,
-                       sim_dt=args.sim_dt, pushes=_pushes(args), drags=_drags(args), payload_kg=args.payload,
+                       sim_dt=args.sim_dt, integrator=args.integrator, pushes=_pushes(args), drags=_drags(args), payload_kg=args.payload,
                        joint_damping=args.joint_damping, joint_friction=args.joint_friction,
                        torque_limits=args.torque_limits,
                        qp_torque_limits=args.qp_torque_limits)  # fmt: skip
@@ -308,7 +316,8 @@ def format_summary(s: dict) -> str:
         f"  sampling margin: min {num(s['min_sampling_margin'], '.3g')} (below 1 the closed-form laws are unstable)",
         f"  passivity ledger: max L {num(s['max_passivity_margin'])} J ({num(s['max_passivity_margin_rel'])} of the "
         f"energy in play), max |S| {num(s['max_abs_supplied_energy'])} J",
-        f"  plant: {PlantOptions(**s['plant']).describe()}; torque saturated on {s['saturated_steps']} steps",
+        f"  plant: {PlantOptions(**s['plant']).describe()}; torque saturated on {s['saturated_steps']} steps; "
+        f"{s['integrator']} steps of {s['sim_dt_s'] * 1e3:g} ms",
         f"  max joint speed {num(s['max_joint_speed'], '.3g')} rad/s, max kinetic energy {num(s['max_kinetic_energy'], '.3g')} J; "
         f"external-force estimate error {num(s['max_external_force_estimate_error'], '.3g')} N",
         f"  μ ≥ 0.98 ε from {num(s['mu_settled_after_s'], '.3g')} s on ({num(s['mu_recovery_s'], '.3g')} s after the last "

@@ -5,7 +5,7 @@ Observed (3 s runs, 1 kHz): with no external force L ≤ 0 exactly (max L = 0, V
 on `paper` and for unconstrained on `paper` until just before its singular blow-up; on `reachable` max
 L = 4.3e-8 J for both (5.8e-9 J before the reference moved with the period's mean twist; before the QP of
 terms, proposed's V̇ ≤ 0 row held V̇ = 0 in the model while the zero-order hold let V creep up to 2.1e-5 J). Under four 20 N pushes on `reachable` the unconstrained law's
-max L is 7.4e-7 J against 9.7 J supplied; under the guarantee tests' four 60 N pushes proposed keeps
+max L is 8.9e-7 J against 9.7 J supplied (7.4e-7 before the reference's step; 7.0e-7 with RK4 plant steps); under the guarantee tests' four 60 N pushes proposed keeps
 max L = 0 (`paper`, 84 J supplied) and 2.1e-7 J (`reachable`, 80 J).
 """
 
@@ -115,11 +115,14 @@ def test_supplied_energy_matches_mujocos_own_forces(friction: float) -> None:
     assert session.ledger.supplied == pytest.approx(reference.S, rel=1e-6)
 
 
-def test_unconstrained_stays_passive_under_20_N_pushes() -> None:
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_unconstrained_stays_passive_under_20_N_pushes(integrator: str) -> None:
+    """Also with RK4 plant steps, whose four stages the ledger takes at each step's start (max L 8.9e-7 J with
+    Euler, 7.0e-7 J with RK4, of 9.7 J supplied)."""
     pushes = [(1, 0, 0), (0, -1, 0), (0, 0, 1), (-1, 1, 0)]
     schedule = {500 + 1000 * i: {"push": 20.0 * np.array(d) / np.linalg.norm(d), "push_duration": 0.2}
                 for i, d in enumerate(pushes)}  # fmt: skip
-    session = Session(get_scenario("reachable"), controller_name="unconstrained")
+    session = Session(get_scenario("reachable"), controller_name="unconstrained", integrator=integrator)
     summary = run(session, 4.5, schedule)
     assert not summary["diverged"]
     assert summary["max_abs_supplied_energy"] > 1.0  # the pushes did supply energy ...

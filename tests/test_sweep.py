@@ -280,6 +280,7 @@ def test_a_run_that_raises_is_an_error_row_and_is_not_retried() -> None:
         (["--workers", "0"], "--workers"),
         (["--duration", "0"], "--duration"),
         (["--sim-dt", "-1"], "--sim-dt"),
+        (["--integrator", "rk2"], "--integrator"),
         (["--controllers", "pid"], "--controllers"),
     ],
 )

@@ -242,6 +242,8 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
         "scenario": session.scenario.name,
         "duration_s": stats.steps * session.dt,
         "control_rate_hz": session.control_rate,
+        "sim_dt_s": session.sim.timestep,
+        "integrator": session.integrator,
         "steps": stats.steps,
         "epsilon": session.params.epsilon,
         "min_mu": stats.min_mu,

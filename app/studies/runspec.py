@@ -24,6 +24,7 @@ from ..world.plant import PlantError, PlantOptions
 from ..world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, RobotError, get_scenario, load_robot
 from ..world.session import (MAX_PUSH_DURATION, MAX_PUSH_FORCE, Session, Tick, check_push, check_torque_limits,
                              plant_substeps)
+from ..world.sim import INTEGRATORS
 from .experiment import Drag, Push
 
 Vec3 = tuple[float, float, float]
@@ -57,6 +58,7 @@ class RunSpec:
     duration: float = 10.0
     control_rate: float = 1000.0
     sim_dt: float = 0.001
+    integrator: str = "euler"  # how MuJoCo steps the plant (app/world/sim.py INTEGRATORS)
     pushes: tuple[Push, ...] = ()
     drags: tuple[Drag, ...] = ()
     payload_kg: float = 0.0  # the plant's model error (app/world/plant.py); the controller's model never changes
@@ -88,6 +90,8 @@ class RunSpec:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise SpecError(_option(name), f"must be positive, got {value}")
+        if self.integrator not in INTEGRATORS:
+            raise SpecError("--integrator", f"invalid choice {self.integrator!r}; choose one of {', '.join(INTEGRATORS)}")
         try:
             plant_substeps(self.control_rate, self.sim_dt)
         except ValueError as err:
@@ -123,7 +127,7 @@ class RunSpec:
     def session(self) -> Session:
         """A fresh session at the spec's initial state."""
         return Session(get_scenario(self.scenario, self.robot), controller_name=self.controller, params=self.params(),
-                       control_rate=self.control_rate, sim_dt=self.sim_dt, goal=self.goal(),
+                       control_rate=self.control_rate, sim_dt=self.sim_dt, integrator=self.integrator, goal=self.goal(),
                        plant=self.plant(), qp_torque_limits=self.qp_torque_limits)  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
@@ -160,6 +164,8 @@ class RunSpec:
             args += ["--goal-rpy", *map(repr, self.goal_rpy)]
         for name in ("epsilon", "w1", "w2", "kp_ref", "kd_ref", "duration", "control_rate", "sim_dt"):
             args += [_option(name), repr(getattr(self, name))]
+        if self.integrator != RunSpec.integrator:
+            args += ["--integrator", self.integrator]
         for p in self.pushes:
             args += ["--push", *map(repr, (p.t, *p.force, p.duration))]
         for d in self.drags:

@@ -331,8 +331,8 @@ class LiveLoop:
 
         def arm(label: str | None) -> Arm:
             return Arm(Session(scenario, controller_name=label or self.controller_name, params=self.params,
-                               control_rate=old.control_rate, sim_dt=old.sim_dt, goal=self.goal, plant=plant,
-                               qp_torque_limits=old.qp_torque_limits))  # fmt: skip
+                               control_rate=old.control_rate, sim_dt=old.sim_dt, integrator=old.integrator,
+                               goal=self.goal, plant=plant, qp_torque_limits=old.qp_torque_limits))  # fmt: skip
 
         with self._arms_lock:
             self._pending_arms = tuple((arm(label), label) for label in labels)

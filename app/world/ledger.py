@@ -15,7 +15,8 @@ Quadrature, chosen to match how V changes over one plant step: on step i (length
 x̃̇_mid = J v̄ − ξ̄_r, the mean of the step's end points (the reference's twist interpolated linearly over
 the control period). For the kinetic part ½x̃̇ᵀΛx̃̇ this is the exact work of the impulse hJ̄ᵀτ_ext
 (ΔKE = x̃̇_midᵀ Λ Δx̃̇), so a strong short push does not leave an O(h) error per step behind. J, J̄ are
-those of the control tick (the plant moves ~|v| h within it).
+those of the control tick (the plant moves ~|v| h within it). With RK4 plant steps (`Sim`'s `integrator`)
+τ_ext is the one at the step's start; the four stages map the push and the limit rows at their own states.
 
 Model error (payload, joint damping, dry friction) is deliberately not counted as supplied: its effect
 on V is what the ledger reveals.

@@ -178,6 +178,7 @@ class Session:
     params: Params = field(default_factory=Params)
     control_rate: float = 1000.0  # Hz
     sim_dt: float = 0.001  # largest plant step, s; the plant takes a whole number of steps per tick
+    integrator: str = "euler"  # how MuJoCo steps the plant: "euler" (semi-implicit) or "rk4" (sim.INTEGRATORS)
     goal: Goal | None = None  # None: the scenario's goal
     plant: PlantOptions = field(default_factory=PlantOptions)  # model error and torque limits, plant only
     qp_torque_limits: bool = False  # the QP controllers keep |τ| within the MJCF's motor limits (QP rows)
@@ -190,7 +191,7 @@ class Session:
         check_torque_limits(self.plant, self.description.name)
         self.robot = RobotModel.from_mjcf(self.description.mjcf, self.description.tool_site)
         self.sim = Sim(self.robot.joint_names, self.description.scene, timestep=self.dt / self.substeps,
-                       tool_site=self.description.tool_site, plant=self.plant)  # fmt: skip
+                       tool_site=self.description.tool_site, plant=self.plant, integrator=self.integrator)  # fmt: skip
         self.ledger = PassivityLedger()
         self.observer = MomentumObserver(self.robot.nv)
         self._next_plant: PlantOptions | None = None
@@ -208,7 +209,7 @@ class Session:
         """A new session like this one (scenario, rates, parameters, goal, plant — a pending one included —
         and torque rows) under `controller_name`, at q₀: compare mode's other arms."""
         return Session(self.scenario, controller_name=controller_name, params=self.params,
-                       control_rate=self.control_rate, sim_dt=self.sim_dt, goal=self.goal,
+                       control_rate=self.control_rate, sim_dt=self.sim_dt, integrator=self.integrator, goal=self.goal,
                        plant=self._next_plant or self.plant, qp_torque_limits=self.qp_torque_limits)  # fmt: skip
 
     # -- hand-over from other threads -------------------------------------------------------------

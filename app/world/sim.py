@@ -3,7 +3,9 @@ spring, step, and report the external joint torques each plant step (for the pas
 
 The only module besides telemetry-free tests that imports mujoco. Joint order is mapped to the
 controller's model by name (`joint_mapping`), never assumed. Plant options (model error, torque limits;
-`plant.py`) change this model only, never the controller's.
+`plant.py`) change this model only, never the controller's. The integrator is the `Sim`'s choice, not the
+MJCF's: MuJoCo's semi-implicit Euler (the default) or its fourth-order Runge-Kutta, whose smaller error keeps
+the plant's own integration out of the passivity ledger (docs/guarantees.md, "The undisturbed ledger").
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import numpy as np
 
 from .drag import ActiveDrag, Spring, SpringWrench
 from .plant import PlantConfigurator, PlantOptions
+
+INTEGRATORS = ("euler", "rk4")  # MuJoCo's semi-implicit Euler (the MJCF's) or its fourth-order Runge-Kutta
 
 @dataclass(frozen=True, slots=True)
 class JointMapping:
@@ -63,10 +67,15 @@ class Sim:
     """The simulated plant. Time in s, torques N·m, forces N."""
 
     def __init__(self, joint_names: list[str], scene: Path, timestep: float | None = None,
-                 tool_site: str = "tool", plant: PlantOptions | None = None) -> None:  # fmt: skip
+                 tool_site: str = "tool", plant: PlantOptions | None = None, integrator: str = "euler") -> None:  # fmt: skip
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
         self.model = mujoco.MjModel.from_xml_path(str(scene))
         if timestep is not None:
             self.model.opt.timestep = timestep
+        self.integrator = integrator
+        self._rk4 = integrator == "rk4"
+        self.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4 if self._rk4 else mujoco.mjtIntegrator.mjINT_EULER
         self.data = mujoco.MjData(self.model)
         self.timestep = float(self.model.opt.timestep)  # s; fixed from here on (a read of `opt` costs ~1.4 µs)
         if not _can_collide(self.model):  # then MuJoCo's collision pass finds nothing, at ~1 µs a step: skip it
@@ -163,7 +172,7 @@ class Sim:
         The arm's geoms do not collide, so MuJoCo's constraint rows are joint limits and, with
         `joint_friction`, dry-friction rows. Steps with an external force are listed in `external`. The
         spring is computed at each step's own state (between `mj_step1` and `mj_step2`, which together are
-        `mj_step` for the Euler integrator)."""
+        `mj_step` for the Euler integrator; `_rk4_step` for Runge-Kutta)."""
         m, d = self.model, self.data
         limited = False
         self.moves += 1
@@ -175,17 +184,37 @@ class Sim:
             v_before = velocities.copy() if velocities is not None else d.qvel[self.map.dof]
             if self._pushing:
                 self._apply_push()
-            if self._drag is not None:
-                mujoco.mj_step1(m, d)
-                self.drag_reading = self._drag.apply(m, d)
-                mujoco.mj_step2(m, d)
+            if self._rk4:
+                limit_rows, tau_ext = self._rk4_step()
             else:
-                mujoco.mj_step(m, d)
-            limit_rows = d.nefc > 0 and (not self._friction or self._has_limit_rows())
+                if self._drag is not None:
+                    mujoco.mj_step1(m, d)
+                    self.drag_reading = self._drag.apply(m, d)
+                    mujoco.mj_step2(m, d)
+                else:
+                    mujoco.mj_step(m, d)
+                limit_rows = d.nefc > 0 and (not self._friction or self._has_limit_rows())
+                tau_ext = self._external_torque(limit_rows) if self._pushing or self._drag is not None or limit_rows else None
             limited = limited or limit_rows
-            if self._pushing or self._drag is not None or limit_rows:
-                self.external.append(ExternalStep(v_before, d.qvel[self.map.dof], self._external_torque(limit_rows)))
+            if tau_ext is not None:
+                self.external.append(ExternalStep(v_before, d.qvel[self.map.dof], tau_ext))
         return limited
+
+    def _rk4_step(self) -> tuple[bool, np.ndarray | None]:
+        """One Runge-Kutta plant step, as `mj_step` takes it (`mj_step1`, the acceleration stage, `mj_checkAcc`,
+        `mj_RungeKutta`), with the spring applied and the external torque read at the step's start, before the
+        stages move `data` on; returns (joint-limit rows acted, the external torque or None). The stages see the
+        same applied forces; the limit rows' force is the start's (the stages' own are not kept)."""
+        m, d = self.model, self.data
+        mujoco.mj_step1(m, d)
+        if self._drag is not None:
+            self.drag_reading = self._drag.apply(m, d)
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+        mujoco.mj_checkAcc(m, d)
+        limit_rows = d.nefc > 0 and (not self._friction or self._has_limit_rows())
+        tau_ext = self._external_torque(limit_rows) if self._pushing or self._drag is not None or limit_rows else None
+        mujoco.mj_RungeKutta(m, d, 4)
+        return limit_rows, tau_ext
 
     def _has_limit_rows(self) -> bool:
         return bool((self.data.efc_type[: self.data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT).any())
@@ -193,8 +222,9 @@ class Sim:
     def _external_torque(self, limit_rows: bool) -> np.ndarray:
         """The external joint torque of the step just taken (MuJoCo dof order → controller order).
 
-        After `mj_step` the kinematics in `data` are still those of the step's start, where MuJoCo mapped
-        `xfrc_applied` to the joints, so the same mapping is recomputed here with `mj_applyFT`."""
+        Called where the kinematics in `data` are those of the step's start (after `mj_step` for Euler, before the
+        stages for Runge-Kutta), where MuJoCo mapped `xfrc_applied` to the joints, so the same mapping is
+        recomputed here with `mj_applyFT`."""
         m, d = self.model, self.data
         tau = np.zeros(m.nv)
         if self._drag is not None:

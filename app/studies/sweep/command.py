@@ -23,6 +23,7 @@ from controllers import CONTROLLER_NAMES, Params
 from ...usage import fail
 from ...world.plant import TORQUE_LIMIT_SETS
 from ...world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, RobotError, load_robot
+from ...world.sim import INTEGRATORS
 from ..runspec import RunSpec, SpecError
 from . import report
 from .axes import GoalsError, Task, build_tasks, parse_goals
@@ -65,6 +66,8 @@ def add_parser(sub: argparse._SubParsersAction, finite) -> None:
     p.add_argument("--duration", type=finite, default=10.0, help="simulated time per run, s (default 10)")
     p.add_argument("--sim-dt", type=finite, default=RunSpec.sim_dt,
                    help=f"largest plant step, s (default {RunSpec.sim_dt:g}): the plant takes a whole number a tick")
+    p.add_argument("--integrator", choices=INTEGRATORS, default=RunSpec.integrator,
+                   help=f"how MuJoCo steps the plant in every run (default {RunSpec.integrator})")
     p.add_argument("--seed", type=int, default=0, help="seed of the random goals and push directions")
     p.add_argument("--robot", nargs="+", default=[DEFAULT_ROBOT], metavar="NAME|PATH",
                    help=f"arms, each a name under assets/ or a robot folder (default {DEFAULT_ROBOT})")
@@ -105,7 +108,8 @@ def tasks_from_args(args: argparse.Namespace) -> list[Task]:
             for name in AXES}  # fmt: skip
     try:
         base = RunSpec(robot=args.robot[0], scenario=args.scenario, duration=args.duration, sim_dt=args.sim_dt,
-                       torque_limits=args.torque_limits, qp_torque_limits=args.qp_torque_limits)  # fmt: skip
+                       integrator=args.integrator, torque_limits=args.torque_limits,
+                       qp_torque_limits=args.qp_torque_limits)  # fmt: skip
         return build_tasks(base, goals, axes, args.seed)
     except SpecError as err:
         raise fail(err.option, str(err)) from None
