@@ -130,8 +130,9 @@ def _add_param_options(parser: argparse.ArgumentParser) -> None:
 
 def _add_integrator_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--integrator", choices=INTEGRATORS, default=INTEGRATORS[0],
-                        help="how MuJoCo steps the plant: semi-implicit Euler (default) or fourth-order Runge-Kutta, "
-                             "~3.5× the plant step's cost; its integration error is energy the passivity ledger sees")  # fmt: skip
+                        help="how MuJoCo steps the plant: semi-implicit Euler (default) or fourth-order Runge-Kutta "
+                             "(~3.5× a plant step's cost); its integration error is energy the passivity ledger "
+                             "sees")  # fmt: skip
 
 
 def _add_plant_options(parser: argparse.ArgumentParser) -> None:
@@ -180,7 +181,8 @@ def run_spec(args: argparse.Namespace) -> RunSpec:
                        goal_position=args.goal,
                        goal_rpy=args.goal_rpy, epsilon=args.epsilon, w1=args.w1, w2=args.w2, kp_ref=args.kp_ref,
                        kd_ref=args.kd_ref, duration=args.duration, control_rate=args.control_rate,
-                       sim_dt=args.sim_dt, integrator=args.integrator, pushes=_pushes(args), drags=_drags(args), payload_kg=args.payload,
+                       sim_dt=args.sim_dt, integrator=args.integrator, pushes=_pushes(args), drags=_drags(args),
+                       payload_kg=args.payload,
                        joint_damping=args.joint_damping, joint_friction=args.joint_friction,
                        torque_limits=args.torque_limits,
                        qp_torque_limits=args.qp_torque_limits)  # fmt: skip

@@ -5,7 +5,8 @@ Observed (3 s runs, 1 kHz): with no external force L ≤ 0 exactly (max L = 0, V
 on `paper` and for unconstrained on `paper` until just before its singular blow-up; on `reachable` max
 L = 4.3e-8 J for both (5.8e-9 J before the reference moved with the period's mean twist; before the QP of
 terms, proposed's V̇ ≤ 0 row held V̇ = 0 in the model while the zero-order hold let V creep up to 2.1e-5 J). Under four 20 N pushes on `reachable` the unconstrained law's
-max L is 8.9e-7 J against 9.7 J supplied (7.4e-7 before the reference's step; 7.0e-7 with RK4 plant steps); under the guarantee tests' four 60 N pushes proposed keeps
+max L is 8.9e-7 J against 9.7 J supplied (7.4e-7 before the reference's step; 7.0e-7 with RK4 plant
+steps); under the guarantee tests' four 60 N pushes proposed keeps
 max L = 0 (`paper`, 84 J supplied) and 2.1e-7 J (`reachable`, 80 J).
 """
 

@@ -100,7 +100,8 @@ def test_the_integrator_is_part_of_a_runs_spec_and_command_line() -> None:
     assert "--integrator" in spec.argv() and spec.key() != RunSpec(scenario="reachable", duration=0.5).key()
     assert "--integrator" not in RunSpec().argv()  # the default adds nothing: earlier sweeps keep their keys
     assert RunSpec.from_dict(spec.to_dict()) == spec
-    assert Session(get_scenario("reachable"), integrator="rk4").sim.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    rk4 = Session(get_scenario("reachable"), integrator="rk4")
+    assert rk4.sim.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     with pytest.raises(ValueError, match="integrator"):
         Session(get_scenario("reachable"), integrator="rk45")
 

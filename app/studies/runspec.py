@@ -91,7 +91,8 @@ class RunSpec:
             if not (math.isfinite(value) and value > 0):
                 raise SpecError(_option(name), f"must be positive, got {value}")
         if self.integrator not in INTEGRATORS:
-            raise SpecError("--integrator", f"invalid choice {self.integrator!r}; choose one of {', '.join(INTEGRATORS)}")
+            choices = ", ".join(INTEGRATORS)
+            raise SpecError("--integrator", f"invalid choice {self.integrator!r}; choose one of {choices}")
         try:
             plant_substeps(self.control_rate, self.sim_dt)
         except ValueError as err:

@@ -22,6 +22,7 @@ from .plant import PlantConfigurator, PlantOptions
 
 INTEGRATORS = ("euler", "rk4")  # MuJoCo's semi-implicit Euler (the MJCF's) or its fourth-order Runge-Kutta
 
+
 @dataclass(frozen=True, slots=True)
 class JointMapping:
     """Where the model's joints live in MuJoCo: qpos, qvel/dof and actuator indices, model order."""
@@ -67,7 +68,8 @@ class Sim:
     """The simulated plant. Time in s, torques N·m, forces N."""
 
     def __init__(self, joint_names: list[str], scene: Path, timestep: float | None = None,
-                 tool_site: str = "tool", plant: PlantOptions | None = None, integrator: str = "euler") -> None:  # fmt: skip
+                 tool_site: str = "tool", plant: PlantOptions | None = None,
+                 integrator: str = "euler") -> None:  # fmt: skip
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
         self.model = mujoco.MjModel.from_xml_path(str(scene))
@@ -193,8 +195,7 @@ class Sim:
                     mujoco.mj_step2(m, d)
                 else:
                     mujoco.mj_step(m, d)
-                limit_rows = d.nefc > 0 and (not self._friction or self._has_limit_rows())
-                tau_ext = self._external_torque(limit_rows) if self._pushing or self._drag is not None or limit_rows else None
+                limit_rows, tau_ext = self._step_forces()
             limited = limited or limit_rows
             if tau_ext is not None:
                 self.external.append(ExternalStep(v_before, d.qvel[self.map.dof], tau_ext))
@@ -211,10 +212,16 @@ class Sim:
             self.drag_reading = self._drag.apply(m, d)
         mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
         mujoco.mj_checkAcc(m, d)
-        limit_rows = d.nefc > 0 and (not self._friction or self._has_limit_rows())
-        tau_ext = self._external_torque(limit_rows) if self._pushing or self._drag is not None or limit_rows else None
+        forces = self._step_forces()
         mujoco.mj_RungeKutta(m, d, 4)
-        return limit_rows, tau_ext
+        return forces
+
+    def _step_forces(self) -> tuple[bool, np.ndarray | None]:
+        """With `data`'s constraint rows and kinematics those of the step's start: whether joint-limit rows act, and
+        the step's external torque (None where nothing outside the model acts)."""
+        limit_rows = self.data.nefc > 0 and (not self._friction or self._has_limit_rows())
+        external = self._pushing or self._drag is not None or limit_rows
+        return limit_rows, self._external_torque(limit_rows) if external else None
 
     def _has_limit_rows(self) -> bool:
         return bool((self.data.efc_type[: self.data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT).any())
