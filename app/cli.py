@@ -325,7 +325,7 @@ def format_summary(s: dict) -> str:
         f"  μ ≥ 0.98 ε from {num(s['mu_settled_after_s'], '.3g')} s on ({num(s['mu_recovery_s'], '.3g')} s after the last "
         f"disturbance); min μ while pushed or dragged {num(s['min_mu_disturbed'])}",
         f"  goal error {num(s['final_goal_position_error_m'])} m, reference error "
-        f"{num(s['final_reference_position_error_m'])} m",
+        f"{num(s['final_reference_position_error_m'])} m (at most {num(s['max_reference_gap_m'])} m from the tool)",
         f"  step time: median {num(t['median'], '.0f')} µs, p99 {num(t['p99'], '.0f')} µs, max {num(t['max'], '.0f')} µs",
         *pushes,
         *[f"  drag by {d['offset_m']} m at {d['t_s']:g} s (≤ {d['max_force_n']:g} N, {d['ramp_s']:g} s + {d['hold_s']:g} s)"

@@ -88,7 +88,7 @@ def test_summary_has_every_contract_field(tmp_path: Path) -> None:
     fields = ("controller scenario duration_s control_rate_hz steps epsilon min_mu steps_mu_below_eps max_vdot "
               "steps_vdot_positive max_v_increase v_start v_end qp_failures fallback_steps max_abs_tau "
               "final_goal_position_error_m final_reference_position_error_m diverged diverged_at_s "
-              "joint_limit_steps").split()  # fmt: skip
+              "joint_limit_steps max_reference_gap_m").split()  # fmt: skip
     assert set(fields) <= set(s)
     assert set(s["step_time_us"]) == {"median", "p99", "max"}
     assert s["controller"] == "proposed" and s["scenario"] == "reachable" and s["steps"] == 200

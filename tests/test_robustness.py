@@ -40,6 +40,22 @@ def test_a_payload_no_longer_runs_away(scenario: str, kg: float) -> None:
     assert s["mu_settled_after_s"] <= 0.5 and s["steps_vdot_positive"] == 0
 
 
+def test_a_payload_hangs_the_tool_m_g_over_k_p_below_its_reference() -> None:
+    """`max_reference_gap_m`, the measure of a reference wound up against a disturbance: a payload alone stretches
+    the task spring by m g / K_p and no further (at rest, K_p (p_r − p) carries the weight at the tool), and the
+    summary's figure is the largest ‖p_r − p‖ of the run's ticks and its end, the tool placed by pinocchio's own
+    kinematics."""
+    spec = RunSpec(scenario="reachable", duration=4.0, payload_kg=1.0)
+    session = spec.session()
+    gaps: list[float] = []
+    s = execute(spec, session=session, on_tick=lambda tick: gaps.append(
+        float(np.linalg.norm(tick.reference.p - session.robot.tool_pose(tick.q).translation))))
+    sag = spec.payload_kg * 9.81 / session.params.kp_lin
+    assert s["max_reference_gap_m"] == pytest.approx(max(*gaps, s["final_reference_position_error_m"]), rel=1e-12)
+    assert s["final_reference_position_error_m"] == pytest.approx(sag, rel=1e-2)
+    assert sag <= s["max_reference_gap_m"] <= 1.1 * sag
+
+
 def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     """Root cause: with 0.01 kg·m² added to the QP's metric (the wrist's M₇₇ is 6e-4) the loop from a binding
     row's plant prediction through the observer's one-period-old τ̂ could exceed unit gain once a payload made

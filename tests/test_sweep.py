@@ -99,9 +99,10 @@ def test_sweep_rrd_has_each_controllers_goals_coloured_by_worst_outcome(sweep8) 
             assert drawn[tuple(np.round(r["spec.goal_position"], 5))] == worst
 
 
-def report_table(text: str) -> dict[tuple[str, str], list[str]]:
-    """The report's first table (the guarantees): {(controller, ε): cells}."""
-    lines = text.split("\n\n")[2].splitlines()[2:]  # the title, the definition, then the table
+def report_table(text: str, section: int = 2) -> dict[tuple[str, str], list[str]]:
+    """A table of the report, by default its first (the guarantees; 5: disturbances and effort): {(controller, ε):
+    cells}."""
+    lines = text.split("\n\n")[section].splitlines()[2:]  # the title, the definition, then the table
     return {(c[0], c[1]): c for c in ([c.strip() for c in line.strip("|").split("|")] for line in lines)}
 
 
@@ -128,6 +129,8 @@ def test_report_numbers_recomputed_from_rows(sweep8) -> None:
                     f"{max(r['max_vdot'] for r in mine):.3g}",
                     f"{statistics.median(r['step_time_us.median'] for r in mine):.3g}"]  # fmt: skip
         assert len(mine) == 2 and cells == expected, (name, eps)
+        effort = report_table(text, section=5)[(name, eps)]
+        assert effort[-1] == f"{max(r['max_reference_gap_m'] for r in mine):.3g}", (name, eps)
 
 
 def test_worst_run_command_reproduces_its_row(sweep8, tmp_path: Path) -> None:

@@ -100,6 +100,7 @@ class RunStats:
     supplied_energy_last: float = 0.0
     max_joint_speed: float = 0.0  # max_i |v_i|, rad/s
     max_kinetic_energy: float = 0.0  # ½ vᵀ M v, J
+    max_reference_gap: float = 0.0  # max ‖p_r − p‖, the reference's distance from the tool, m
     max_force_error: float = 0.0  # the observer's tool-force error beyond its designed lag, N (Tick)
     step_times_s: list[np.ndarray] = field(default_factory=list)  # per tick, in chunks
     _ideal: DisturbanceFilter | None = None  # the ideal observer of the force error (`_fold_force_error`)
@@ -151,14 +152,16 @@ class RunStats:
         self._ticks = []
 
     def _fold_states(self, ticks: dict[str, tuple]) -> None:
-        """The figures of the ticks' states (`ticks`: their columns, by `Tick` field): joint speed and kinetic energy
-        (from `Terms`), the sampling margin (one compiled call per run of equal settings) and the estimate's force
-        error (`_fold_force_error`)."""
+        """The figures of the ticks' states (`ticks`: their columns, by `Tick` field): joint speed, kinetic energy and
+        the reference's distance from the tool (from `Terms`), the sampling margin (one compiled call per run of
+        equal settings) and the estimate's force error (`_fold_force_error`)."""
         terms = ticks["terms"]
         layout = terms[0].layout
         packed = stacked([t.packed for t in terms])
         self.max_joint_speed = _fmax(self.max_joint_speed, packed[:, layout.slices["max_speed"][0]])
         self.max_kinetic_energy = _fmax(self.max_kinetic_energy, packed[:, layout.slices["kinetic_energy"][0]])
+        gap = stacked([reference.p for reference in ticks["reference"]]) - packed[:, slice(*layout.slices["p"][:2])]
+        self.max_reference_gap = _fmax(self.max_reference_gap, np.linalg.norm(gap, axis=1))
         start = 0
         settings = zip(ticks["params"], ticks["dt"])
         for _, group in itertools.groupby(settings, key=lambda setting: (id(setting[0]), setting[1])):
@@ -236,6 +239,7 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
     stats.fold()
     us = np.concatenate(stats.step_times_s) * 1e6 if stats.step_times_s else np.full(1, np.nan)
     tool_p = session.robot.tool_pose(session.sim.state()[0]).translation
+    reference_error = float(np.linalg.norm(tool_p - session.reference.p))
     summary = {
         "robot": session.description.name,
         "controller": session.controller_name,
@@ -267,10 +271,11 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
         "max_joint_speed": stats.max_joint_speed,
         "max_kinetic_energy": stats.max_kinetic_energy,
         "max_external_force_estimate_error": stats.max_force_error,
+        "max_reference_gap_m": max(stats.max_reference_gap, reference_error),  # over the ticks and the end state
         "plant": session.sim.plant.as_dict(),
         "qp_torque_limits": session.qp_torque_limits,
         "final_goal_position_error_m": float(np.linalg.norm(tool_p - session.goal.p)),
-        "final_reference_position_error_m": float(np.linalg.norm(tool_p - session.reference.p)),
+        "final_reference_position_error_m": reference_error,
         "diverged": diverged_at is not None,
         "diverged_at_s": diverged_at,
         "divergence": divergence,

@@ -1,15 +1,15 @@
 """The sweep report: per controller (and per value of every axis that has more than one), how often each
 guarantee held, how the arm fared under disturbances, the worst runs and the command that reproduces each one.
 
-It reads only these row fields: key, status, error, controller, epsilon, min_mu, max_vdot,
-steps_vdot_positive, qp_failures, diverged, max_abs_tau, max_joint_speed, mu_recovery_s, min_mu_disturbed,
-max_passivity_margin_rel, step_time_us.median, axis.* and spec.*; any others are ignored (rows of older
-sweeps lack some: those checks then count as not held). A run "held" when: no QP failure (`qp_failures ==
-0`); V̇ ≤ 1e-6 on every step (`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step, or, with a push, drag or
-payload, again within 0.5 s after the disturbance ends and on every step after (`mu_recovery_s <= 0.5`; a
-payload never ends, so from 0.5 s on); no divergence; every joint ≤ 20 rad/s (`max_joint_speed`); and the
-passivity ledger within 1 % of the energy in play (`max_passivity_margin_rel <= 0.01`; not with a payload,
-which the ledger cannot see). Shares are over the runs that finished (status "ok"); errors are counted apart.
+It reads only these row fields: key, status, error, controller, epsilon, min_mu, max_vdot, steps_vdot_positive,
+qp_failures, diverged, max_abs_tau, max_joint_speed, mu_recovery_s, min_mu_disturbed, max_passivity_margin_rel,
+max_reference_gap_m, step_time_us.median, axis.* and spec.*; any others are ignored (rows of older sweeps lack
+some: those checks then count as not held). A run "held" when: no QP failure (`qp_failures == 0`); V̇ ≤ 1e-6 on
+every step (`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step, or, with a push, drag or payload, again
+within 0.5 s after the disturbance ends and on every step after (`mu_recovery_s <= 0.5`; a payload never ends,
+so from 0.5 s on); no divergence; every joint ≤ 20 rad/s (`max_joint_speed`); and the passivity ledger within
+1 % of the energy in play (`max_passivity_margin_rel <= 0.01`; not with a payload, which the ledger cannot see).
+Shares are over the runs that finished (status "ok"); errors are counted apart.
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "share_mu_disturbed_ok": sum(d >= MU_DISTURBED_FRACTION for d in during) / len(during) if during else math.nan,
         "worst_mu_disturbed_rel": min(during) if during else math.nan,
         **{f"worst_{name}": _worst(ok, name) for name in ("max_abs_tau", "max_joint_speed", "mu_recovery_s",
-                                                           "max_passivity_margin_rel")},
+                                                           "max_passivity_margin_rel", "max_reference_gap_m")},
     }
 
 
@@ -162,14 +162,16 @@ def markdown(rows: list[dict[str, Any]], n_worst: int = 10, title: str = "Sweep 
     lines += ["", "## Disturbances and effort", "",
               f"Worst values over each group's runs; μ while disturbed is min μ / ε while a push or drag acted (share "
               f"with ≥ {MU_DISTURBED_FRACTION:g}); recovery is the time after the last disturbance ends until μ ≥ "
-              f"{MU_FRACTION} ε holds for good (a payload: from t = 0).", ""]  # fmt: skip
+              f"{MU_FRACTION} ε holds for good (a payload: from t = 0); the reference gap is max ‖p_r − p‖, the "
+              "reference's distance from the tool (a payload m hangs the tool m g / K_p below it).", ""]  # fmt: skip
     head = ["controller", *axes, "max &#124;τ&#124; (N·m)", "max joint speed (rad/s)", "μ recovery (s)",
-            f"μ ≥ {MU_DISTURBED_FRACTION:g} ε while disturbed", "min μ/ε while disturbed", "max L / energy in play"]  # fmt: skip
+            f"μ ≥ {MU_DISTURBED_FRACTION:g} ε while disturbed", "min μ/ε while disturbed", "max L / energy in play",
+            "max reference gap (m)"]  # fmt: skip
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for key, s in table.items():
         cells = [*(str(k) for k in key), _g(s["worst_max_abs_tau"]), _g(s["worst_max_joint_speed"]),
                  _g(s["worst_mu_recovery_s"]), _pct(s["share_mu_disturbed_ok"]), _g(s["worst_mu_disturbed_rel"]),
-                 _g(s["worst_max_passivity_margin_rel"])]  # fmt: skip
+                 _g(s["worst_max_passivity_margin_rel"]), _g(s["worst_max_reference_gap_m"])]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     bad = worst(rows, n_worst)
     lines += ["", f"## Worst runs ({len(bad)} shown)", ""]
