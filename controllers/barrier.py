@@ -25,6 +25,18 @@ acceleration instead, with the observer's estimate τ̂ (`observer.py`): a·q̈ 
 the command is untouched (the arm yields to the push); where it binds, it resists only the part of τ̂ that
 drives toward its boundary.
 
+Braking. The ECBF's demand grows with how close and how fast μ approaches ε, not with what the motors can do:
+where gravity, a payload or a push leaves them little to spend on μ, an approach that looks slow to the ECBF can
+already be too fast to stop, and μ passes ε with the row capped. The row therefore also keeps a braking barrier,
+h_b = ḣ + √(2 ā (h + δ)) ≥ 0 (ḣ may only be as negative as a stop within h + δ at deceleration ā allows), with
+ā = BRAKE_SHARE times the largest μ̈ the motors' box reaches at this state (`reachable` below, plus J̇_μ v) and
+δ = BRAKE_MARGIN ε: the first-order CBF ḣ_b ≥ −γ h_b reads μ̈ ≥ −γ h_b − ā ḣ / √(2 ā (h + δ)), which on h_b = 0
+asks exactly ā; it never asks more than ā (`braking_demand`). Both demands bound μ̈ = J_μ q̈ + J̇_μ v from below,
+so the row takes the larger; the braking one binds only where μ falls toward ε faster than ā could stop it, and
+the paper's row is unchanged elsewhere. δ leaves the last approach to the ECBF: at δ = 0 any downward drift at
+μ = ε is a stop with no distance left, and the row asked for ā at once. The other half of the box stays for the
+task, the other rows and ā's change along the approach.
+
 Demands the actuators can meet. A large disturbance makes an ECBF's demand arbitrarily large (a push that
 sends a joint toward its range at 10 rad/s), and obeying it would take any torque. Each row's demand is capped
 at what `share` of the motors' torque range can deliver at this state: the largest a·q̈_plant with
@@ -44,6 +56,10 @@ from .jit import kernel
 from .linalg import dot, mat_vec
 from .params import Params
 from .robot import Terms
+
+BRAKE_SHARE = 0.5  # the braking barrier's ā: this share of the μ̈ the motors' box reaches (`braking_demand`)
+BRAKE_GAIN = 20.0  # its first-order CBF gain γ, 1/s (the ECBF's α₂)
+BRAKE_MARGIN = 0.02  # it stops the approach within μ − ε + this · ε (the ECBF's own approach is left alone)
 
 
 class BarrierRow(NamedTuple):
@@ -99,13 +115,27 @@ def external(t, tau_ext):  # noqa: ANN001, ANN201
 
 
 @kernel
+def braking_demand(h, h_dot, reach, gain):  # noqa: ANN001, ANN201
+    """The least ḧ that keeps the braking barrier h_b = ḣ + √(2 ā h) ≥ 0 with ā = `reach`: ḣ_b ≥ −γ h_b, i.e.
+    ḧ ≥ −γ h_b − ā ḣ / √(2 ā h), and at most ā (where h_b < 0 no stop within h is left: brake at ā). −inf where
+    it does not apply: h ≤ 0 (the ECBF's recovery), ḣ ≥ 0, or ā ≤ 0 or unbounded (no box)."""
+    if h <= 0.0 or h_dot >= 0.0 or not 0.0 < reach < np.inf:
+        return -np.inf
+    root = np.sqrt(2.0 * reach * h)
+    return min(reach, -gain * (h_dot + root) - reach * h_dot / root)
+
+
+@kernel
 def manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, tau_ext, tau_max):  # noqa: ANN001, ANN201
-    """The ECBF on μ as one row G q̈ ≤ h (observer-shifted, capped at `tau_max`); whether it was capped; μ − ε."""
+    """The ECBF on μ with its braking barrier as one row G q̈ ≤ h (observer-shifted, capped at `tau_max`); whether it
+    was capped; μ − ε."""
     t = packed.view(layout)[0]
     barrier = t.mu - epsilon
     qdd_ext, bias = external(t, tau_ext)
-    g_row, h_row, capped = plant_row(t, t.J_mu, -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot, qdd_ext, bias,
-                                     tau_max)  # fmt: skip
+    b = -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot  # the ECBF's, on J_μ q̈_plant
+    reach = BRAKE_SHARE * (reachable(t.Minv, t.J_mu, bias, tau_max) + t.Jdot_mu_v)
+    b = max(b, braking_demand(barrier + BRAKE_MARGIN * epsilon, t.mu_dot, reach, BRAKE_GAIN) - t.Jdot_mu_v)
+    g_row, h_row, capped = plant_row(t, t.J_mu, b, qdd_ext, bias, tau_max)
     G = np.empty((1, t.J_mu.shape[0]))
     G[0] = g_row
     h = np.empty(1)

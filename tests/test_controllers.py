@@ -415,6 +415,31 @@ def test_barrier_caps_are_what_the_motor_box_reaches(robot: RobotModel) -> None:
         assert reachable(t.Minv, a, bias, limits) == pytest.approx(brute, rel=1e-12)
 
 
+def test_the_braking_barrier_stops_within_the_distance_left() -> None:
+    """`braking_demand` on the double integrator ḧ = demand, from approaches at every fraction of the fastest one a
+    deceleration ā can still stop within h (ḣ₀ = −s √(2 ā h₀), s < 1): h stays positive, h_b = ḣ + √(2 ā h) stays
+    ≥ 0 (to the integrator's O(dt)), and the demand never exceeds ā. Past that speed (s > 1) it brakes at ā."""
+    from controllers.barrier import BRAKE_GAIN, braking_demand
+
+    rng = np.random.default_rng(8)
+    dt = 1e-4
+    for _ in range(40):
+        reach, h, s = rng.uniform(1.0, 100.0), rng.uniform(1e-3, 0.1), rng.uniform(0.0, 0.999)
+        h_dot = -s * np.sqrt(2.0 * reach * h)
+        least_h, least_hb, most = h, np.inf, -np.inf
+        for _ in range(5000):
+            demand = braking_demand(h, h_dot, reach, BRAKE_GAIN)
+            if demand == -np.inf:  # ḣ ≥ 0: stopped
+                break
+            most = max(most, demand)
+            h_dot += demand * dt
+            h += h_dot * dt
+            least_h, least_hb = min(least_h, h), min(least_hb, h_dot + np.sqrt(2.0 * reach * max(h, 0.0)))
+        assert least_h > 0.0 and least_hb >= -reach * dt and most <= reach
+    assert braking_demand(0.01, -1.1 * np.sqrt(2.0 * 30.0 * 0.01), 30.0, BRAKE_GAIN) == 30.0
+    assert braking_demand(0.01, 0.0, 30.0, BRAKE_GAIN) == braking_demand(0.01, -0.1, np.inf, BRAKE_GAIN) == -np.inf
+
+
 @pytest.mark.parametrize("q, v", NONSINGULAR[:6])
 def test_barrier_rows_hold_for_the_plant_acceleration(robot: RobotModel, q: np.ndarray, v: np.ndarray) -> None:
     """With an estimated external torque τ̂ the QP's rows constrain the plant's acceleration q̈ + M⁻¹τ̂, not the

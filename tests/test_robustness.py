@@ -56,6 +56,18 @@ def test_a_payload_hangs_the_tool_m_g_over_k_p_below_its_reference() -> None:
     assert sag <= s["max_reference_gap_m"] <= 1.1 * sag
 
 
+def test_a_loaded_arm_falling_toward_the_barrier_is_braked_in_time() -> None:
+    """Root cause: within the Gen3's motors, 4 kg left the ECBF's demand out of their reach by the time it rose: the
+    arm sagged toward ε faster than the box could stop (sweep seed 9292: 25 of 500 runs recovered late; here μ fell
+    to 0.948 ε at 0.89 s). The braking barrier (barrier.py) asks for the stop while ā can still make it."""
+    spec = RunSpec(scenario="reachable", duration=1.5, payload_kg=4.0, torque_limits="gen3", qp_torque_limits=True,
+                   goal_position=(0.3384757332621572, 0.5270500767836569, 0.24890985466186777),
+                   goal_rpy=(np.pi, 0.0, -0.20360210592294514))  # fmt: skip
+    s = execute(spec)
+    assert_robust(s, passive=False)
+    assert s["min_mu"] >= 0.98 * s["epsilon"] and s["max_abs_tau"] <= 39.0
+
+
 def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     """Root cause: with 0.01 kg·m² added to the QP's metric (the wrist's M₇₇ is 6e-4) the loop from a binding
     row's plant prediction through the observer's one-period-old τ̂ could exceed unit gain once a payload made
