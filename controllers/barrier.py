@@ -101,7 +101,12 @@ def plant_row(t, a, b, qdd_ext, bias, tau_max):  # noqa: ANN001, ANN201
     """a·q̈_plant ≥ b as a row on the command, G q̈ ≤ h with G = −a: b capped at what the motors reach, then
     shifted by the estimated external torque's acceleration qdd_ext = M⁻¹τ̂ (q̈_plant = q̈ + qdd_ext; bias =
     C v + g − τ̂, both computed once per block by `external`). Returns G's row, h and whether it was capped."""
-    top = reachable(t.Minv, a, bias, tau_max)
+    return capped_row(a, b, qdd_ext, reachable(t.Minv, a, bias, tau_max))
+
+
+@kernel
+def capped_row(a, b, qdd_ext, top):  # noqa: ANN001, ANN201
+    """`plant_row` for a row whose reach `top` (`reachable`) is already known."""
     capped = b > top
     if capped:
         b = top
@@ -133,9 +138,10 @@ def manipulability_barrier(packed, layout, epsilon, alpha1, alpha2, tau_ext, tau
     barrier = t.mu - epsilon
     qdd_ext, bias = external(t, tau_ext)
     b = -t.Jdot_mu_v - alpha1 * barrier - alpha2 * t.mu_dot  # the ECBF's, on J_μ q̈_plant
-    reach = BRAKE_SHARE * (reachable(t.Minv, t.J_mu, bias, tau_max) + t.Jdot_mu_v)
+    top = reachable(t.Minv, t.J_mu, bias, tau_max)  # the braking's reach and the cap, once
+    reach = BRAKE_SHARE * (top + t.Jdot_mu_v)
     b = max(b, braking_demand(barrier + BRAKE_MARGIN * epsilon, t.mu_dot, reach, BRAKE_GAIN) - t.Jdot_mu_v)
-    g_row, h_row, capped = plant_row(t, t.J_mu, b, qdd_ext, bias, tau_max)
+    g_row, h_row, capped = capped_row(t.J_mu, b, qdd_ext, top)
     G = np.empty((1, t.J_mu.shape[0]))
     G[0] = g_row
     h = np.empty(1)
