@@ -20,6 +20,7 @@ from rerun.chunk import RrdReader
 
 from app.cli import build_parser, main
 from app.studies.runspec import RunSpec
+from app.studies.sweep import report
 from app.studies.sweep.axes import MIN_GOAL_Z, SHELL_CENTRE, GoalsError, Task, file_goals, grid_goals, random_goals
 from app.studies.sweep.command import tasks_from_args
 from app.studies.sweep.pool import LocalPool
@@ -131,6 +132,47 @@ def test_report_numbers_recomputed_from_rows(sweep8) -> None:
         assert len(mine) == 2 and cells == expected, (name, eps)
         effort = report_table(text, section=5)[(name, eps)]
         assert effort[-1] == f"{max(r['max_reference_gap_m'] for r in mine):.3g}", (name, eps)
+
+
+def baseline_table(text: str) -> dict[str, list[str]]:
+    """The report's table of the cases another controller survives and proposed does not: {controller: cells}."""
+    section = text.split("## Where another controller survives and proposed does not")[1].split("\n\n")
+    return {c[0]: c for c in ([c.strip() for c in line.strip("|").split("|")] for line in section[2].splitlines()[2:])}
+
+
+def test_report_counts_the_cases_another_controller_survives_and_proposed_does_not(sweep8) -> None:
+    out, _, _ = sweep8
+    rows = pq.read_table(out / "runs.parquet").to_pylist()
+
+    def safe(r: dict) -> bool:  # undisturbed runs: bounded, joints ≤ 20 rad/s, μ ≥ 0.98 ε on every step
+        return not r["diverged"] and r["max_joint_speed"] <= 20 and r["min_mu"] >= 0.98 * r["epsilon"]
+
+    def case(r: dict) -> tuple:
+        return tuple(r["spec.goal_position"]), r["epsilon"]
+
+    def expected(rows: list[dict]) -> dict[str, list[str]]:
+        proposed = {case(r): r for r in rows if r["controller"] == "proposed"}
+        table = {}
+        for name in sorted(set(CONTROLLER_NAMES) - {"proposed"}):
+            mine = [r for r in rows if r["controller"] == name]
+            lost = [r for r in mine if safe(r) and not safe(proposed[case(r)])]
+            table[name] = [name, str(len(mine)), str(sum(map(safe, mine))), str(len(lost))]
+        return table
+
+    text = (out / "report.md").read_text()
+    assert baseline_table(text) == expected(rows) and len(rows) == 16
+    # The same rows with proposed's run of one case that standard_qp survives made to dip (a derived row, as a
+    # real dip would read): the report counts it and lists that run with the command that reproduces it.
+    survived = [case(r) for r in rows if r["controller"] == "standard_qp" and safe(r)]
+    assert survived, "standard_qp survives none of the 4 cases: the test would not exercise a loss"
+    dipped = next(r for r in rows if r["controller"] == "proposed" and case(r) == survived[0])
+    changed = [dict(r, min_mu=0.5 * r["epsilon"]) if r is dipped else r for r in rows]
+    text = report.markdown(changed)
+    table = baseline_table(text)
+    assert table == expected(changed) and table["standard_qp"][3] == str(int(expected(rows)["standard_qp"][3]) + 1)
+    listed = text.split("## Where another controller survives and proposed does not")[1].split("## Worst runs")[0]
+    assert f"`{dipped['key']}` proposed: failed mu_ok; min μ/ε 0.5" in listed
+    assert spec_of(dipped).command() in listed
 
 
 def test_worst_run_command_reproduces_its_row(sweep8, tmp_path: Path) -> None:

@@ -1,5 +1,6 @@
 """The sweep report: per controller (and per value of every axis that has more than one), how often each
-guarantee held, how the arm fared under disturbances, the worst runs and the command that reproduces each one.
+guarantee held, how the arm fared under disturbances, the cases another controller survives and `proposed` does
+not, the worst runs and the command that reproduces each one.
 
 It reads only these row fields: key, status, error, controller, epsilon, min_mu, max_vdot, steps_vdot_positive,
 qp_failures, diverged, max_abs_tau, max_joint_speed, mu_recovery_s, min_mu_disturbed, max_passivity_margin_rel,
@@ -9,7 +10,8 @@ every step (`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step, or, with 
 within 0.5 s after the disturbance ends and on every step after (`mu_recovery_s <= 0.5`; a payload never ends,
 so from 0.5 s on); no divergence; every joint ≤ 20 rad/s (`max_joint_speed`); and the passivity ledger within
 1 % of the energy in play (`max_passivity_margin_rel <= 0.01`; not with a payload, which the ledger cannot see).
-Shares are over the runs that finished (status "ok"); errors are counted apart.
+Shares are over the runs that finished (status "ok"); errors are counted apart. A run "survives" (`survives`) on
+the bounded, joint-speed and μ checks alone.
 """
 
 from __future__ import annotations
@@ -103,6 +105,42 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def survives(row: dict[str, Any]) -> bool:
+    """Whether a finished run kept the arm safe: bounded, every joint ≤ MAX_JOINT_SPEED and μ held (or, disturbed,
+    recovered in time). What the issue's "wherever another controller survives, `proposed` survives" compares:
+    V̇ ≤ 0 and the ledger are `proposed`'s own promises, which the others do not make."""
+    c = checks(row)
+    return row.get("status") == "ok" and c["bounded"] and c["speed_ok"] and c["mu_ok"]
+
+
+def case_key(row: dict[str, Any]) -> tuple:
+    """The case a run belongs to: its goal and every axis but the controller (a push's direction is drawn per case,
+    the same for every controller)."""
+    return tuple(sorted((k, v) for k, v in row.items() if k.startswith("axis.") and k != "axis.controller"))
+
+
+def baseline_wins(rows: list[dict[str, Any]], reference: str = "proposed") -> dict[str, dict[str, Any]]:
+    """For each other controller, over the cases that it and `reference` both ran: how many, how many it survives,
+    and the pairs (its row, reference's row) of the cases it survives and `reference` does not."""
+    cases: dict[tuple, dict[str, dict[str, Any]]] = {}
+    for row in rows:
+        cases.setdefault(case_key(row), {})[row.get("axis.controller", row.get("spec.controller"))] = row
+    out: dict[str, dict[str, Any]] = {}
+    for runs in cases.values():
+        if reference not in runs:
+            continue
+        for name, row in runs.items():
+            if name == reference:
+                continue
+            entry = out.setdefault(name, {"cases": 0, "survived": 0, "lost": []})
+            entry["cases"] += 1
+            if survives(row):
+                entry["survived"] += 1
+                if not survives(runs[reference]):
+                    entry["lost"].append((row, runs[reference]))
+    return dict(sorted(out.items()))
+
+
 def _worst(rows: list[dict[str, Any]], name: str) -> float:
     """The largest finite value of a row field (nan if none)."""
     values = [v for v in (_num(r, name) for r in rows) if math.isfinite(v)]
@@ -141,6 +179,37 @@ def _g(x: float) -> str:
     return "n/a" if math.isnan(x) else f"{x:.3g}"
 
 
+def _baseline_section(rows: list[dict[str, Any]], n_shown: int, reference: str = "proposed") -> list[str]:
+    """The report's lines on the cases another controller survives and `reference` does not (none without both)."""
+    wins = baseline_wins(rows, reference)
+    if not wins:
+        return []
+    lines = ["", f"## Where another controller survives and {reference} does not", "",
+             f"A run survives when it stays bounded with every joint ≤ {MAX_JOINT_SPEED:g} rad/s and μ ≥ "
+             f"{MU_FRACTION} ε (with a push, drag or payload: again within {RECOVERY_S:g} s after it ends); V̇ and "
+             "the ledger are not asked. A case is a goal with every axis but the controller.", "",
+             f"| controller | cases with {reference} | it survives | {reference} does not |",
+             "|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {name} | {w['cases']} | {w['survived']} | {len(w['lost'])} |" for name, w in wins.items()]
+    lost = sorted((pair for w in wins.values() for pair in w["lost"]), key=lambda pair: severity(pair[1]))
+    if lost:
+        lines.append("")
+    for other, mine in lost[:n_shown]:
+        failed = ", ".join(n for n in ("bounded", "speed_ok", "mu_ok") if not checks(mine)[n])
+        lines += [f"- `{mine['key']}` {reference}: failed {failed}; {_effort(mine)}; `{other['key']}` "
+                  f"{other.get('axis.controller', other.get('spec.controller'))}: {_effort(other)}",
+                  f"  `{spec_of(mine).command()}`"]  # fmt: skip
+    if len(lost) > n_shown:
+        lines.append(f"- … and {len(lost) - n_shown} more")
+    return lines
+
+
+def _effort(row: dict[str, Any]) -> str:
+    """One run's min μ / ε, μ recovery and max joint speed, as the report lists them."""
+    return (f"min μ/ε {_g(_num(row, 'min_mu') / _num(row, 'epsilon'))}, μ recovery {_g(_num(row, 'mu_recovery_s'))} s, "
+            f"max joint speed {_g(_num(row, 'max_joint_speed'))} rad/s")
+
+
 def markdown(rows: list[dict[str, Any]], n_worst: int = 10, title: str = "Sweep report") -> str:
     """The whole report as Markdown (also printed to stdout)."""
     axes, table = groups(rows)
@@ -173,6 +242,7 @@ def markdown(rows: list[dict[str, Any]], n_worst: int = 10, title: str = "Sweep 
                  _g(s["worst_mu_recovery_s"]), _pct(s["share_mu_disturbed_ok"]), _g(s["worst_mu_disturbed_rel"]),
                  _g(s["worst_max_passivity_margin_rel"]), _g(s["worst_max_reference_gap_m"])]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
+    lines += _baseline_section(rows, n_worst)
     bad = worst(rows, n_worst)
     lines += ["", f"## Worst runs ({len(bad)} shown)", ""]
     if not bad:
