@@ -75,8 +75,13 @@ def group_axes(rows: list[dict[str, Any]]) -> list[str]:
     return [a for a in GROUP_AXES if len({r.get(f"axis.{a}") for r in rows}) > 1]
 
 
+def controller_of(row: dict[str, Any]) -> str | None:
+    """The run's controller (rows of older sweeps name it in the spec only)."""
+    return row.get("axis.controller", row.get("spec.controller"))
+
+
 def group_key(row: dict[str, Any], axes: Iterable[str]) -> tuple:
-    return (row.get("axis.controller", row.get("spec.controller")), *(row.get(f"axis.{a}") for a in axes))
+    return (controller_of(row), *(row.get(f"axis.{a}") for a in axes))
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -124,7 +129,7 @@ def baseline_wins(rows: list[dict[str, Any]], reference: str = "proposed") -> di
     and the pairs (its row, reference's row) of the cases it survives and `reference` does not."""
     cases: dict[tuple, dict[str, dict[str, Any]]] = {}
     for row in rows:
-        cases.setdefault(case_key(row), {})[row.get("axis.controller", row.get("spec.controller"))] = row
+        cases.setdefault(case_key(row), {})[controller_of(row)] = row
     out: dict[str, dict[str, Any]] = {}
     for runs in cases.values():
         if reference not in runs:
@@ -197,7 +202,7 @@ def _baseline_section(rows: list[dict[str, Any]], n_shown: int, reference: str =
     for other, mine in lost[:n_shown]:
         failed = ", ".join(n for n in ("bounded", "speed_ok", "mu_ok") if not checks(mine)[n])
         lines += [f"- `{mine['key']}` {reference}: failed {failed}; {_effort(mine)}; `{other['key']}` "
-                  f"{other.get('axis.controller', other.get('spec.controller'))}: {_effort(other)}",
+                  f"{controller_of(other)}: {_effort(other)}",
                   f"  `{spec_of(mine).command()}`"]  # fmt: skip
     if len(lost) > n_shown:
         lines.append(f"- … and {len(lost) - n_shown} more")
