@@ -27,6 +27,7 @@ class Params:
     epsilon: float = 0.03  # manipulability bound μ ≥ ε (unitless)
     w1: float = 1.0  # weight of ‖u_r − u_nom‖² (proposed)
     w2: float = 10.0  # weight of the task-force residual ‖r‖²
+    task_floor: float = 0.03  # σ: Δu_r also costs σ w2 ‖Δu_r‖²_Λ̃ (proposed; 0: the paper's; task_qp, the task floor)
     metric_armature: float = 0.0  # added to M's diagonal in the QP's metric, kg·m²; 0: Gauss's, M (task_qp)
     kp_lin: float = 50.0  # K_p = kp_lin I₃, N/m
     k_R: float = 0.5  # rotational storage gain, N·m (small-angle stiffness 2 k_R)

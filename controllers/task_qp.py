@@ -3,7 +3,7 @@
 Decision x = q̈ (standard) or x = (q̈, u_r) (proposed). Objective, two blocks of rows of ‖A x + b‖²:
 
     w₂ ‖q̈ − q̈₉(u_r)‖²_{M + I_a}     the correction to eq. 9's acceleration q̈₉(u_r) = J̄ u_r − c (u_r = u_nom: standard)
-    w₁ ‖u_r − u_nom‖²               proposed only, m/s² and rad/s²
+    ‖u_r − u_nom‖²_U                proposed only, U = w₁ I + σ w₂ Λ̃ (m/s², rad/s²; the task floor, below)
 
 with c = M⁻¹ Jᵀ r₀ + N_a M⁻¹ (C + D_null) v (r₀ the task residual at q̈ = 0, u_r = 0; N_a = I − J̄ J), so that
 q̈₉ has eq. 9's task acceleration and its null-space damping.
@@ -34,6 +34,22 @@ The alternatives measured worse too:
   accelerations of 10³ rad/s², and the null-space kinetic energy, which V does not contain, went from 0.002 to
   6 J in 40 ms before the arm blew up.
 `metric_armature` (I_a, kg·m² on every joint's diagonal, default 0) remains as a knob for such studies.
+
+The task floor. On the minimisers of the first block (q̈ = q̈₉(u_r), where V̇ = −x̃̇ᵀK_D'x̃̇ holds by itself) the arm's
+task acceleration follows u_r, so the paper's w₁ ‖u_r − u_nom‖² is all that its departure from eq. 9 costs: in
+m/s² and rad/s², without inertia, while the null-space motion costs w₂ in M. With w₁ ≪ w₂ λ(Λ) a binding row was
+therefore met by accelerating the whole arm through the task space: at the page's corner w₁ = 0.01, w₂ = 1000 a
+150 N drag on 4 kg bound a joint-range row, u_r went to 10²–10³ m/s², τ alternated by ±10² N·m from tick to tick,
+and the run diverged (of the 160 corner runs under that drag and load, seed 5151: 22 missed, 9 diverged, to 641
+rad/s). The floor σ w₂ ‖Δu_r‖²_Λ̃ charges that departure at least a share σ (`task_floor`, 0.03) of the arm's own
+correction per unit of task inertia (for w₁ → 0 the task part of the metric tends to σ/(1 + σ) w₂ Λ, Gauss's
+again); it vanishes at u_nom (eq. 9 where the rows are slack is kept) and leaves the rows, and so feasibility,
+alone. Those 160 runs: 6 misses, 0 divergences, joints ≤ 23.7 rad/s. Λ̃ = (Λ⁻¹ + I/λ̄)⁻¹ ⪯ λ̄ I caps the inertia
+at λ̄ = FLOOR_INERTIA: Λ grows without bound toward a singularity (to 10³ kg at ε = 0.005), and uncapped the
+floor pinned the reference along the singular direction, the V̇ row bound on every tick and the sampled loop
+created up to 1.5e-2 J on undisturbed corner runs (σ = 0.01; main 1.9e-3, capped 1.75e-3). σ = 0.1 uncapped
+removed as many of the drag's misses but more than doubled the default plant's ledger misses (46 → 120 of 200
+runs above 10 µJ; capped at σ = 0.03: 50).
 
 Rows, each a term returning (G, h) that the builder stacks (`barrier.py`; q̈_plant = q̈ + M⁻¹τ̂ with τ̂ the
 observer's estimate of the external torque, demands capped at what the motors deliver):
@@ -93,7 +109,7 @@ from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
 from .base import Command, Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
 from .jit import kernel
-from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec
+from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec, spd_inverse
 from .observer import MomentumObserver, filter_gain, observe
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
@@ -102,13 +118,15 @@ from .reference import Goal, ReferenceState, integrate_kernel, nominal_input, re
 from .robot import Terms
 from .sampling import sampled_damping, sampled_null_damping
 
+# The task floor's inertia cap λ̄ (kg, kg·m²; "The task floor" above): Λ grows without bound toward a singularity.
+FLOOR_INERTIA = 2.0
 ACTIVE_MULTIPLIER = 1e-8  # a row whose (whitened) multiplier exceeds this binds at the solution
 # The hold row (`hold_value`): at most this many cuts a tick, until the hold's mean V̇ is at most HOLD_TOL (W; 3e-8 J
 # over a 3 s run, against the 1e-5 J that the ledger's criterion allows an undisturbed one).
 HOLD_CUTS, HOLD_TOL = 4, 1e-8
-_GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "metric_armature", "d_null", "epsilon", "alpha1", "alpha2",
-          "joint_margin", "vdot_row_min_speed", "max_joint_speed", "joint_speed_gain", "ref_max_speed", "ref_max_rate",
-          "ref_speed_gain")  # `_problem`'s order  # fmt: skip
+_GAINS = ("kp_lin", "k_R", "kd_lin", "kd_ang", "w1", "w2", "task_floor", "metric_armature", "d_null", "epsilon",
+          "alpha1", "alpha2", "joint_margin", "vdot_row_min_speed", "max_joint_speed", "joint_speed_gain",
+          "ref_max_speed", "ref_max_rate", "ref_speed_gain")  # `_problem`'s order  # fmt: skip
 # Where the rows conflict, each may be violated at this cost per unit (of its whitened, unit-normal row) in the
 # fallback solve (`QpSolver.solve_soft`): the joint speeds dearest, then V̇ ≤ 0, the manipulability barrier and
 # last the joint ranges (MuJoCo's range limits back them physically). 0: never violated (the boxes).
@@ -299,8 +317,8 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
              tau_cap, tau_max, torque_rows):  # noqa: ANN001, ANN202
     """`TaskQP.problem` from the `Terms` buffer, the reference, the parameters named in `_GAINS`, the estimated
     external torque, the barriers' torque caps and the motors' limits (for the torque rows)."""
-    (kp, k_R, kd_lin, kd_ang, w1, w2, armature, d_null, epsilon, alpha1, alpha2, joint_margin, min_speed, max_speed,
-     g_speed, ref_speed, ref_rate, g_ref) = gains  # fmt: skip
+    (kp, k_R, kd_lin, kd_ang, w1, w2, floor, armature, d_null, epsilon, alpha1, alpha2, joint_margin, min_speed,
+     max_speed, g_speed, ref_speed, ref_rate, g_ref) = gains  # fmt: skip
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     xdot, e, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
@@ -327,10 +345,15 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     if reference_input:
         A[:nv, nv:] = -mat_mat(W, t.Jbar)
         b[:nv] = mat_vec(W, c)
-        s1 = np.sqrt(w1)
+        damped = t.Lambda_inv.copy()  # Λ̃⁻¹ = Λ⁻¹ + I / λ̄: the task inertia, at most λ̄ in any direction
         for i in range(6):
-            A[nv + i, nv + i] = s1
-            b[nv + i] = -s1 * u_nom[i]
+            damped[i, i] += 1.0 / FLOOR_INERTIA
+        U = floor * w2 * spd_inverse(damped)[0]  # the second block's metric w₁ I + σ w₂ Λ̃, factored below
+        for i in range(6):
+            U[i, i] += w1
+        S = np.ascontiguousarray(cholesky(U)[0].T)
+        A[nv:, nv:] = S
+        b[nv:] = -mat_vec(S, u_nom)
     else:
         b[:nv] = mat_vec(W, c - mat_vec(t.Jbar, u_nom))
     # Rows, in this order: the manipulability ECBF, the joint-range ECBFs, the joint-speed CBFs, the torque box and

@@ -81,6 +81,21 @@ def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
 
 
+def test_a_cheap_reference_under_a_drag_on_a_loaded_arm_stays_bounded() -> None:
+    """Root cause: minimised over u_r, the paper's two blocks charged the arm's task-space acceleration only
+    w₁ ‖Δu_r‖² (m/s², no inertia), its null-space motion w₂ in M. At the page's corner w₁ = 0.01, w₂ = 1000 a
+    binding joint-range row was met by accelerating the whole arm through the task space, u_r of 10²–10³ m/s²
+    and τ alternating from tick to tick: a 150 N drag on an arm carrying 4 kg (sweep seed 5151) diverged at
+    537 rad/s and 2.4e4 N·m. The third block charges the arm's departure from eq. 9 toward u_nom at σ w₂ in M."""
+    drag = Drag(0.75, (-0.0945170399410292, 0.1502686801047424, -0.2418384852341837), 150.0, 0.3, 1.0)
+    s = execute(RunSpec(scenario="reachable", duration=2.6, payload_kg=4.0, drags=(drag,), epsilon=0.06, w1=0.01,
+                        w2=1000.0, kp_ref=0.5, kd_ref=20.0,
+                        goal_position=(1.18945477721879, 0.6848159421048573, 0.24227932970713104),
+                        goal_rpy=(np.pi, 0.0, 0.9940764899780916)))  # fmt: skip
+    assert_robust(s, passive=False)
+    assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
+
+
 def test_a_straight_wrist_at_500_hz_stays_bounded() -> None:
     """Root cause: the null-space damping's rate d λmax(N_a M⁻¹) is ~2000 1/s with the wrist straight (q₆ ≈ 0,
     joints 5 and 7 coaxial, their counter-rotation a self-motion of ~5e-4 kg·m²), past 2/dt at 500 Hz, so
