@@ -76,7 +76,9 @@ SLIDERS = (
                     "than the arm: where it was dearer the V̇ row was met with the arm's acceleration, alternating from "
                     "tick to tick (±5000 rad/s² on the wrist at w1/w2 = 10⁴), and the sampled loop created energy "
                     "(0.08 J at w1 = w2 = 1 with kp_ref 20, against ≤ 2 mJ at w2 ≥ 10; docs/guarantees.md, slider ranges). "
-                    "Under a 150 N drag on 4 kg, runs diverge from w2/w1 = 100 up (what still breaks, 6)"),  # fmt: skip
+                    "At the cheap end a 150 N drag on 4 kg stays bounded (joints ≤ 17 rad/s) because the arm's task "
+                    "acceleration keeps a floor in the cost (task_floor); without it runs diverged from w2/w1 = 100 up "
+                    "(what still breaks, 6)"),  # fmt: skip
     SliderSpec("w2 (log₁₀)", "w2", 1.0, 3.0, 0.1, log=True,
                hint="weight of the arm's correction to eq. 9 (task residual and null-space motion); at least 10 (see w1)"),
     SliderSpec("kp_ref", "kp_ref", 0.5, 20.0, 0.5,
