@@ -56,7 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_finite, default=10.0, help="simulated time, s (default 10)")
     run.add_argument("--control-rate", type=_finite, default=1000.0, help="control rate, Hz (default 1000)")
     run.add_argument("--sim-dt", type=_finite, default=0.001, help="largest plant step, s (default 0.001)")
-    _add_integrator_option(run)
+    from .studies.runspec import RunSpec
+
+    _add_integrator_option(run, RunSpec.integrator)
     run.add_argument("--push", nargs="+", type=_finite, action="append", metavar="T FX FY FZ [DURATION]",
                      help="a world-frame force (N) on the tool from simulated time T (s) for DURATION s "
                           "(default 0.2); repeatable")  # fmt: skip
@@ -95,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "Compare toggle); --controller is then the selected arm")
     serve.add_argument("--recordings-dir", type=Path, default=Path("recordings"))
     serve.add_argument("--control-rate", type=_finite, default=1000.0, help="control rate, Hz (default 1000)")
+    _add_integrator_option(serve, INTEGRATORS[0])  # Euler: four arms at 1 kHz need the cheaper step (compare)
     serve.add_argument("--live-every", type=int, default=DEFAULT_LIVE_EVERY, choices=range(1, 101), metavar="N",
                        help="stream every Nth tick live to Rerun (default %(default)s; recordings keep every tick)")
 
@@ -128,11 +131,12 @@ def _add_param_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--kd-ref", type=_finite, default=defaults.kd_ref, help="reference PD damping K_D^ref, 1/s")
 
 
-def _add_integrator_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--integrator", choices=INTEGRATORS, default=INTEGRATORS[0],
-                        help="how MuJoCo steps the plant: semi-implicit Euler (default) or fourth-order Runge-Kutta "
-                             "(~3.5× a plant step's cost); its integration error is energy the passivity ledger "
-                             "sees")  # fmt: skip
+def _add_integrator_option(parser: argparse.ArgumentParser, default: str) -> None:
+    parser.add_argument("--integrator", choices=INTEGRATORS, default=default,
+                        help=f"how MuJoCo steps the plant (default {default}): fourth-order Runge-Kutta, whose "
+                             "integration error stays below what the passivity ledger resolves, or semi-implicit "
+                             "Euler, a closed-loop tick ~1.3× cheaper, whose 1 ms step puts up to ~50 µJ into "
+                             "the ledger")  # fmt: skip
 
 
 def _add_plant_options(parser: argparse.ArgumentParser) -> None:
@@ -249,9 +253,16 @@ def _run_compare(spec: RunSpec, args: argparse.Namespace) -> int:
     result = run_compare(spec, record=args.record, on_progress=_compare_progress(args.quiet, spec.duration))
     if args.summary is not None:
         args.summary.write_text(json.dumps(result.summaries, indent=2) + "\n")
-    print(f"{spec.scenario}: {spec.duration:g} s at {spec.control_rate:g} Hz, ε = {spec.epsilon:g}\n")
+    print(f"{spec.scenario}: {_conditions(spec)}\n")
     print(paper_table(result.summaries))
     return 0
+
+
+def _conditions(spec: RunSpec) -> str:
+    """How long, how fast and how the plant was stepped, for a table's heading."""
+    integrator = {"euler": "Euler", "rk4": "RK4"}[spec.integrator]
+    return (f"{spec.duration:g} s at {spec.control_rate:g} Hz, {integrator} plant steps of {spec.sim_dt * 1e3:g} ms, "
+            f"ε = {spec.epsilon:g}")  # fmt: skip
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
@@ -276,8 +287,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     result = run_compare(spec, record=out / "paper.rrd", on_progress=_compare_progress(args.quiet, spec.duration))
     table = paper_table(result.summaries)
     arm = "" if spec.robot == DEFAULT_ROBOT else f" on {spec.robot}"
-    heading = (f"The paper's experiment{arm}: `paper` scenario, {spec.duration:g} s at {spec.control_rate:g} Hz, "
-               f"ε = {spec.epsilon:g}")  # fmt: skip
+    heading = f"The paper's experiment{arm}: `paper` scenario, {_conditions(spec)}"
     (out / "table.md").write_text(f"{heading}\n\n{table}\n")
     (out / "summary.json").write_text(json.dumps(result.summaries, indent=2) + "\n")
     figures = write_paper_figures(result, out, title=heading.replace("`", ""))

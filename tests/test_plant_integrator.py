@@ -96,9 +96,10 @@ def test_an_rk4_plant_takes_its_integration_error_out_of_the_undisturbed_ledger(
 
 
 def test_the_integrator_is_part_of_a_runs_spec_and_command_line() -> None:
-    spec = RunSpec(scenario="reachable", duration=0.5, integrator="rk4")
+    assert RunSpec().integrator == "rk4"  # studies default to the integrator whose error the ledger cannot see
+    spec = RunSpec(scenario="reachable", duration=0.5, integrator="euler")
     assert "--integrator" in spec.argv() and spec.key() != RunSpec(scenario="reachable", duration=0.5).key()
-    assert "--integrator" not in RunSpec().argv()  # the default adds nothing: earlier sweeps keep their keys
+    assert "--integrator" not in RunSpec().argv()  # the default adds nothing to a command line
     assert RunSpec.from_dict(spec.to_dict()) == spec
     rk4 = Session(get_scenario("reachable"), integrator="rk4")
     assert rk4.sim.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
@@ -108,3 +109,16 @@ def test_the_integrator_is_part_of_a_runs_spec_and_command_line() -> None:
 
 def test_a_bad_integrator_exits_2_naming_the_option(capsys: pytest.CaptureFixture) -> None:
     assert "--integrator" in usage_error(capsys, "run", "--duration", "0.01", "--integrator", "implicit")
+
+
+def test_the_page_keeps_euler_steps_unless_asked() -> None:
+    """`serve` steps the plant with Euler by default (four arms at 1 kHz in compare mode need the cheaper step) and
+    with RK4 under `serve --integrator rk4`; headless runs default to RK4 (the test above)."""
+    from app.cli import build_parser
+    from app.web.server import App, ServeOptions
+
+    for argv, expected in ((["serve"], "euler"), (["serve", "--integrator", "rk4"], "rk4")):
+        app = App(ServeOptions.from_args(build_parser().parse_args([*argv, "--no-rerun"])))
+        assert app.loop.session.integrator == expected
+        assert app.loop.session.sim.model.opt.integrator == getattr(mujoco.mjtIntegrator, f"mjINT_{expected.upper()}")
+    assert build_parser().parse_args(["run"]).integrator == RunSpec.integrator == "rk4"

@@ -57,9 +57,13 @@ def test_run_options_round_trip_through_argv() -> None:
 def test_key_is_stable_and_ignores_defaults() -> None:
     assert RunSpec().key() == RunSpec(epsilon=0.03, duration=10.0).key()
     assert RunSpec(epsilon=0.02).key() != RunSpec(epsilon=0.021).key()
-    # Pinned: a changed hash scheme would orphan every existing sweep directory's rows.
-    assert RunSpec(controller="proposed", epsilon=0.02).key() == "5c4591f518c496f4"
-    assert RunSpec(controller="damped_ls", scenario="reachable", goal_position=(0.3, 0.4, 0.5)).key() == "9a75f44c44e05779"
+    # Pinned: a changed hash scheme would orphan every existing sweep directory's rows. Those rows ran Euler plant
+    # steps, the default then: their keys stay theirs, and the RK4 default's runs get keys of their own.
+    euler = "euler"
+    assert RunSpec(controller="proposed", epsilon=0.02, integrator=euler).key() == "5c4591f518c496f4"
+    assert RunSpec(controller="damped_ls", scenario="reachable", goal_position=(0.3, 0.4, 0.5),
+                   integrator=euler).key() == "9a75f44c44e05779"  # fmt: skip
+    assert RunSpec(epsilon=0.02).key() not in ("5c4591f518c496f4", RunSpec(epsilon=0.02, integrator=euler).key())
 
 
 @pytest.mark.parametrize(

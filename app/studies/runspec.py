@@ -58,7 +58,8 @@ class RunSpec:
     duration: float = 10.0
     control_rate: float = 1000.0
     sim_dt: float = 0.001
-    integrator: str = "euler"  # how MuJoCo steps the plant (app/world/sim.py INTEGRATORS)
+    integrator: str = "rk4"  # how MuJoCo steps the plant (app/world/sim.py INTEGRATORS): RK4, whose error stays
+    # below the 10 µJ the passivity ledger resolves (Euler's 1 ms step does not: docs/guarantees.md)
     pushes: tuple[Push, ...] = ()
     drags: tuple[Drag, ...] = ()
     payload_kg: float = 0.0  # the plant's model error (app/world/plant.py); the controller's model never changes
@@ -148,8 +149,11 @@ class RunSpec:
         return cls(**rest, pushes=pushes, drags=drags)
 
     def key(self) -> str:
-        """A stable 16-hex-digit hash of the fields that differ from their defaults."""
-        default = RunSpec().to_dict()
+        """A stable 16-hex-digit hash of the fields that differ from their defaults.
+
+        The integrator is measured against Euler, its default when keys were first written, so a key names the
+        same run before and after the default became RK4 (earlier sweeps resume onto their own rows)."""
+        default = RunSpec().to_dict() | {"integrator": "euler"}
         changed = {k: v for k, v in self.to_dict().items() if v != default[k]}
         text = json.dumps(changed, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -45,6 +45,7 @@ class ServeOptions:
     compare: bool = False  # start in compare mode (the four controllers side by side)
     recordings_dir: Path = Path("recordings")
     control_rate: float = 1000.0
+    integrator: str = "euler"  # how MuJoCo steps the plant (app/world/sim.py INTEGRATORS)
     live_every: int = DEFAULT_LIVE_EVERY  # live stream decimation (the recording keeps every tick)
 
     @classmethod
@@ -53,7 +54,7 @@ class ServeOptions:
                    rerun_web_port=args.rerun_web_port, no_rerun=args.no_rerun, rerun_memory=args.rerun_memory,
                    scenario=args.scenario, robot=args.robot,
                    controller=args.controller, compare=args.compare, recordings_dir=args.recordings_dir, control_rate=args.control_rate,
-                   live_every=args.live_every)  # fmt: skip
+                   integrator=args.integrator, live_every=args.live_every)  # fmt: skip
 
 
 class App:
@@ -62,7 +63,7 @@ class App:
     def __init__(self, options: ServeOptions) -> None:
         self.options = options
         session = Session(get_scenario(options.scenario, options.robot), controller_name=options.controller,
-                          control_rate=options.control_rate)  # fmt: skip
+                          control_rate=options.control_rate, integrator=options.integrator)  # fmt: skip
         self.loop = LiveLoop(session)
         self.rerun = None if options.no_rerun else RerunServer(options.host, options.rerun_grpc_port,
                                                                 options.rerun_web_port, options.rerun_memory)  # fmt: skip

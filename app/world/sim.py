@@ -4,8 +4,9 @@ spring, step, and report the external joint torques each plant step (for the pas
 The only module besides telemetry-free tests that imports mujoco. Joint order is mapped to the
 controller's model by name (`joint_mapping`), never assumed. Plant options (model error, torque limits;
 `plant.py`) change this model only, never the controller's. The integrator is the `Sim`'s choice, not the
-MJCF's: MuJoCo's semi-implicit Euler (the default) or its fourth-order Runge-Kutta, whose smaller error keeps
-the plant's own integration out of the passivity ledger (docs/guarantees.md, "The undisturbed ledger").
+MJCF's: MuJoCo's semi-implicit Euler (the default here and the page's) or its fourth-order Runge-Kutta (headless
+runs' default, `RunSpec`), whose smaller error keeps the plant's own integration out of the passivity ledger
+(docs/guarantees.md, "The undisturbed ledger").
 """
 
 from __future__ import annotations
