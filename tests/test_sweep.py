@@ -24,7 +24,7 @@ from app.studies.sweep import report
 from app.studies.sweep.axes import MIN_GOAL_Z, SHELL_CENTRE, GoalsError, Task, file_goals, grid_goals, random_goals
 from app.studies.sweep.command import tasks_from_args
 from app.studies.sweep.pool import LocalPool
-from app.studies.sweep.worker import CRASH_ENV, spec_of
+from app.studies.sweep.worker import CRASH_ENV, run_task, spec_of
 from controllers import CONTROLLER_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,6 +42,14 @@ def rows_of(directory: Path) -> list[dict]:
 
 def keys_of(*args: str) -> list[str]:
     return [t.key for t in tasks_from_args(build_parser().parse_args(["sweep", *args]))]
+
+
+def mu_held(row: dict) -> bool:
+    """The report's μ check on an undisturbed row: on every step, or from 0.5 s on where the run starts below
+    0.98 ε (ε = 0.05 here: the reachable start's μ is 0.039)."""
+    if row["mu_start"] >= 0.98 * row["epsilon"]:
+        return row["min_mu"] >= 0.98 * row["epsilon"]
+    return row["mu_settled_after_s"] <= 0.5 and row["mu_settled_after_s"] < row["duration_s"]
 
 
 @pytest.fixture(scope="module")
@@ -94,8 +102,7 @@ def test_sweep_rrd_has_each_controllers_goals_coloured_by_worst_outcome(sweep8) 
         assert len(drawn) == 2 == len({tuple(r["spec.goal_position"]) for r in mine})
         for r in mine:
             runs = [m for m in mine if m["spec.goal_position"] == r["spec.goal_position"]]
-            ok = [m["qp_failures"] == 0 and m["steps_vdot_positive"] == 0 and m["min_mu"] >= 0.98 * m["epsilon"]
-                  for m in runs]  # fmt: skip
+            ok = [m["qp_failures"] == 0 and m["steps_vdot_positive"] == 0 and mu_held(m) for m in runs]
             worst = red if any(m["diverged"] for m in runs) else green if all(ok) else amber
             assert drawn[tuple(np.round(r["spec.goal_position"], 5))] == worst
 
@@ -119,7 +126,7 @@ def test_report_numbers_recomputed_from_rows(sweep8) -> None:
         held = {
             "qp": [r["qp_failures"] == 0 for r in mine],
             "vdot": [r["steps_vdot_positive"] == 0 for r in mine],
-            "mu": [r["min_mu"] >= 0.98 * r["epsilon"] for r in mine],
+            "mu": [mu_held(r) for r in mine],
             "bounded": [not r["diverged"] for r in mine],
             "speed": [r["max_joint_speed"] <= 20 for r in mine],
             "passive": [r["max_passivity_margin_rel"] <= 1e-2 for r in mine],
@@ -134,6 +141,25 @@ def test_report_numbers_recomputed_from_rows(sweep8) -> None:
         assert effort[-1] == f"{max(r['max_reference_gap_m'] for r in mine):.3g}", (name, eps)
 
 
+def test_a_start_outside_the_safe_set_holds_once_it_enters_it_within_half_a_second() -> None:
+    """ε = 0.06 is above the reachable start's μ (0.039): the barrier keeps a safe set it starts outside of, so the
+    report asks, as after a disturbance, μ ≥ 0.98 ε from 0.5 s on; a run that ends before μ gets there fails, and a
+    start inside keeps the every-step check."""
+
+    def row(epsilon: float, duration: float) -> dict:
+        args = ["sweep", "--out", "unused", "--goals", "random:1", "--seed", "11", "--controllers", "proposed",
+                "--epsilon", str(epsilon), "--duration", str(duration)]  # fmt: skip
+        (task,) = tasks_from_args(build_parser().parse_args(args))
+        return run_task(task)
+
+    outside, short, inside = row(0.06, 1.0), row(0.06, 0.15), row(0.03, 1.0)
+    for r in (outside, short):
+        assert r["status"] == "ok" and r["mu_start"] < 0.98 * 0.06 and r["min_mu"] < 0.98 * 0.06
+    assert 0.1 < outside["mu_settled_after_s"] <= 0.5 and report.checks(outside)["mu_ok"]
+    assert short["mu_settled_after_s"] == pytest.approx(0.15) and not report.checks(short)["mu_ok"]
+    assert inside["mu_start"] > 0.98 * 0.03 and report.checks(inside)["mu_ok"] == (inside["min_mu"] >= 0.98 * 0.03)
+
+
 def baseline_table(text: str) -> dict[str, list[str]]:
     """The report's table of the cases another controller survives and proposed does not: {controller: cells}."""
     section = text.split("## Where another controller survives and proposed does not")[1].split("\n\n")
@@ -144,8 +170,8 @@ def test_report_counts_the_cases_another_controller_survives_and_proposed_does_n
     out, _, _ = sweep8
     rows = pq.read_table(out / "runs.parquet").to_pylist()
 
-    def safe(r: dict) -> bool:  # undisturbed runs: bounded, joints ≤ 20 rad/s, μ ≥ 0.98 ε on every step
-        return not r["diverged"] and r["max_joint_speed"] <= 20 and r["min_mu"] >= 0.98 * r["epsilon"]
+    def safe(r: dict) -> bool:  # undisturbed runs: bounded, joints ≤ 20 rad/s, μ held (`mu_held`)
+        return not r["diverged"] and r["max_joint_speed"] <= 20 and mu_held(r)
 
     def case(r: dict) -> tuple:
         return tuple(r["spec.goal_position"]), r["epsilon"]
@@ -166,7 +192,8 @@ def test_report_counts_the_cases_another_controller_survives_and_proposed_does_n
     survived = [case(r) for r in rows if r["controller"] == "standard_qp" and safe(r)]
     assert survived, "standard_qp survives none of the 4 cases: the test would not exercise a loss"
     dipped = next(r for r in rows if r["controller"] == "proposed" and case(r) == survived[0])
-    changed = [dict(r, min_mu=0.5 * r["epsilon"]) if r is dipped else r for r in rows]
+    dip = {"min_mu": 0.5 * dipped["epsilon"], "mu_settled_after_s": dipped["duration_s"]}  # and not back by the end
+    changed = [dict(r, **dip) if r is dipped else r for r in rows]
     text = report.markdown(changed)
     table = baseline_table(text)
     assert table == expected(changed) and table["standard_qp"][3] == str(int(expected(rows)["standard_qp"][3]) + 1)

@@ -214,7 +214,8 @@ class RunStats:
         """μ after disturbances: `mu_settled_after_s`, the earliest time from which μ ≥ MU_RECOVERED ε on every
         later step (the run's end if the last step is below); `mu_recovery_s`, how long after the last
         disturbance ended that was (0 without one; a payload is a disturbance from t = 0 that never ends, so
-        its window ends at 0); `min_mu_disturbed`, the least μ while a push or drag acted (None without)."""
+        its window ends at 0); `min_mu_disturbed`, the least μ while a push or drag acted (None without); `mu_start`,
+        μ on the first step (below ε the run starts outside the safe set, which the barrier enters, not keeps)."""
         self.fold()
         mu = np.concatenate(self.mus) if self.mus else np.zeros(0)
         below = np.flatnonzero(mu < MU_RECOVERED * epsilon)
@@ -224,7 +225,8 @@ class RunStats:
         during = [d for d in during if d.size]
         return {"mu_settled_after_s": settled,
                 "mu_recovery_s": 0.0 if last_end is None else max(0.0, settled - last_end),
-                "min_mu_disturbed": float(min(d.min() for d in during)) if during else None}  # fmt: skip
+                "min_mu_disturbed": float(min(d.min() for d in during)) if during else None,
+                "mu_start": float(mu[0]) if mu.size else None}  # fmt: skip
 
     @property
     def max_passivity_margin_rel(self) -> float:
