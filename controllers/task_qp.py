@@ -85,7 +85,9 @@ room (q̈ still has). Each barrier row alone is feasible (its demand is capped a
 can conflict with one another, chiefly against the torque box when a push is stronger than the motors. Then
 the step is solved once more with every row but the torque box softened (`QpSolver.solve_soft`): exact where
 the rows can all hold, otherwise the least costly violation, priced joint speeds > reference speeds > V̇ > μ >
-joint ranges (PENALTY_*), always feasible, and continuous in the data. Dropping rows in turn instead (as
+joint ranges (PENALTY_*), always feasible, and continuous in the data. The proposed QP does it in two stages,
+the arm's acceleration from the physical rows as the standard QP decides it, then u_r for V̇ ≤ 0 and the
+reference's speeds at that acceleration (`TaskQP._conflicted`). Dropping rows in turn instead (as
 before) switched the active set from tick to tick under a push beyond the motors' strength and left the joints
 at 10² rad/s; the joint-speed rows went first, which is the wrong way round. Such steps count as relaxed. Where the
 manipulability barrier is degenerate — μ < ε with a gradient too small to climb at bounded torque (∇μ
@@ -258,8 +260,12 @@ class TaskQP(Controller):
         qp = self.solver.solve_least_squares(qp_data)
         if qp.status in ("primal_infeasible", "max_iter_reached"):
             # The rows conflict (the motors' box cannot meet them all): the least costly violation, by priority
-            # (PENALTY_*), in one solve that is feasible whenever the torque box is (always: it bounds q̈ alone).
-            qp = self.solver.solve_soft(qp_data, penalties)
+            # (PENALTY_*), feasible whenever the torque box is (always: it bounds q̈ alone); with a reference
+            # input, the arm's part first (`_conflicted`).
+            if self.reference_input:
+                qp = self._conflicted(terms, reference, u_nom, params, tau_ext, vdot, rows, qp_data.h.shape[0])
+            else:
+                qp = self.solver.solve_soft(qp_data, penalties)
             relaxed = True
         if not qp.solved:
             return unsolved(terms, qp)
@@ -271,6 +277,40 @@ class TaskQP(Controller):
         )
         return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active or passive_hold, relaxed,
                         joints_active, speed_active)  # fmt: skip
+
+    def _conflicted(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
+                    tau_ext: np.ndarray, vdot: np.ndarray, rows: tuple, m: int) -> QpSolution:  # fmt: skip
+        """The proposed QP where its rows conflict, in two stages. First the arm's acceleration from the physical
+        rows alone, as the standard QP decides it (u_r held at u_nom: the same rows, prices and objective); then
+        the reference's input nearest u_nom that keeps V̇ ≤ 0 at that acceleration within the reference's speed
+        rows (soft as well, the speeds dearer). One soft solve over (q̈, u_r) priced the rows in a metric that u_r's
+        block shapes, and under a push beyond the motors gave up other joints' speed rows than the standard QP
+        does, at twice its collapses of μ (docs/guarantees.md, what still breaks 1). The x and duals returned
+        are laid out as the one-stage problem's (`m` rows, `rows` as `problem` gives them)."""
+        args = self._problem_args(terms, reference, u_nom, params, tau_ext)
+        arm, penalties = _problem(*args[:10], False, *args[11:])[:2]
+        first = self.solver.solve_soft(arm, penalties)
+        if not first.solved:
+            return first
+        nv = self.nv
+        qdd = first.x
+        G, h = reference_speed_rows(reference.xi, params.ref_max_speed, params.ref_max_rate, params.ref_speed_gain, 0)
+        prices = [PENALTY_REF, PENALTY_REF]
+        if rows[0] >= 0:  # the V̇ row: a_q·q̈ + a_u·u_r + b ≤ 0, with q̈ decided
+            G = np.vstack((G, vdot[nv : nv + 6]))
+            h = np.append(h, -(dot(vdot[:nv], qdd) + vdot[nv + 6]))
+            prices.append(PENALTY_VDOT)
+        second = self.solver.solve_soft(whiten(np.eye(6), -u_nom, G, h, np.ones(h.shape[0], dtype=np.bool_)),
+                                        np.array(prices))  # fmt: skip
+        u_r = second.x if second.solved else u_nom
+        duals = np.zeros(m)
+        duals[: first.duals.shape[0]] = first.duals  # the arm's rows lead the one-stage layout, in its order
+        if second.solved:
+            duals[first.duals.shape[0] : first.duals.shape[0] + 2] = second.duals[:2]
+            if rows[0] >= 0:
+                duals[rows[0]] = second.duals[2]
+        return first._replace(x=np.concatenate((qdd, u_r)), duals=duals,
+                              solve_time_s=first.solve_time_s + second.solve_time_s)  # fmt: skip
 
     def _held(self, qp: QpSolution, w: Whitened, terms: Terms, vdot: np.ndarray,
               hold: np.ndarray) -> tuple[QpSolution, bool]:  # fmt: skip

@@ -12,6 +12,7 @@ import pytest
 
 from app.studies.experiment import Drag, Push
 from app.studies.runspec import RunSpec, execute
+from controllers.reference import reference_input
 
 pytestmark = pytest.mark.slow
 
@@ -173,3 +174,51 @@ def test_within_the_gen3_motor_limits_a_push_is_survived() -> None:
                         pushes=(Push(1.0, tuple(30.0 * DIRECTIONS[0]), 0.2),)))  # fmt: skip
     assert_robust(s)
     assert s["saturated_steps"] == 0 and s["max_abs_tau"] <= 39.0 + 1e-6
+
+
+# A 60 N push beyond the wrist motors (16 N·m on joint 5 against its 9): proposed reached 22.1 rad/s on main 327b92d
+# where standard_qp stays at 9.4 (fresh seed 4545, one of standard_qp's 34 wins within the motors).
+BEYOND_THE_WRIST = RunSpec(scenario="reachable", duration=3.0, torque_limits="gen3", qp_torque_limits=True,
+                           goal_position=(1.315194836230802, 0.8080934521382359, 0.19197658867097064),
+                           goal_rpy=(np.pi, 0.0, -1.0443224904544102),
+                           pushes=(Push(0.75, (52.479320795658744, -2.2223854781026855, 28.999687784751377), 0.2),))
+
+
+def test_where_the_rows_conflict_the_arm_moves_as_the_standard_qp_moves_it_and_u_r_keeps_vdot() -> None:
+    """Root cause: where the motors cannot meet every row, one soft solve over (q̈, u_r) priced the rows in a
+    metric shaped by u_r's block, and gave up other joints' speed rows than the standard QP. On every tick of the
+    push whose problem has no exact solution, `proposed` now decides q̈ as `standard_qp` would at the same state,
+    and its u_r keeps the model's V̇ ≤ 0 at that q̈ within the reference's speed limits."""
+    session = BEYOND_THE_WRIST.session()
+    proposed, standard = session.controller("proposed"), session.controller("standard_qp")
+    conflicted = 0
+
+    def check(tick) -> None:
+        nonlocal conflicted
+        if not 0.75 <= tick.t <= 0.95:
+            return
+        u_nom = reference_input(tick.reference, tick.goal, tick.params)
+        w = proposed.problem(tick.terms, tick.reference, u_nom, tick.params, tick.tau_ext_estimate)[0]
+        if proposed.solver.solve_least_squares(w).status != "primal_infeasible":
+            return
+        conflicted += 1
+        mine = proposed.step(tick.terms, tick.reference, u_nom, tick.params, tick.tau_ext_estimate)
+        theirs = standard.step(tick.terms, tick.reference, u_nom, tick.params, tick.tau_ext_estimate)
+        assert mine.relaxed and not mine.fallback
+        np.testing.assert_allclose(mine.qdd, theirs.qdd, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(theirs.qdd).max()))
+        assert mine.Vdot <= 1e-9 * (1.0 + abs(tick.command.V))
+        speed, rate = np.linalg.norm(tick.reference.xi[:3]), np.linalg.norm(tick.reference.xi[3:])
+        gain, params = tick.params.ref_speed_gain, tick.params
+        assert tick.reference.xi[:3] @ mine.u_r[:3] <= 0.5 * gain * (params.ref_max_speed**2 - speed**2) + 1e-9
+        assert tick.reference.xi[3:] @ mine.u_r[3:] <= 0.5 * gain * (params.ref_max_rate**2 - rate**2) + 1e-9
+
+    execute(BEYOND_THE_WRIST, session=session, on_tick=check)
+    assert conflicted >= 20  # the push keeps the rows in conflict for tens of ticks
+
+
+def test_a_push_beyond_the_wrist_motors_is_survived_where_the_standard_qp_survives_it() -> None:
+    """The same case closed loop: every joint within 20 rad/s, μ back at once, V̇ ≤ 0 on every step and τ within
+    the motors (22.1 rad/s before the two-stage fallback)."""
+    s = execute(BEYOND_THE_WRIST)
+    assert_robust(s)
+    assert s["relaxed_steps"] > 0 and s["steps_vdot_positive"] == 0 and s["saturated_steps"] == 0
