@@ -26,6 +26,27 @@ def kernel(func: Callable) -> numba.core.registry.CPUDispatcher:
     return dispatcher
 
 
+def load_cached() -> int:
+    """Load every overload numba's disk cache holds for the current code into this process; returns how many.
+
+    A kernel is loaded at its first call (~15 ms each): in a real-time loop a path first reached late (the soft
+    fallback where the rows conflict, the recovery law) then stalls the control thread, ~0.1 s for the fallback's
+    ten. Entries of other code versions or machines are skipped, so this never compiles. Private API of numba's
+    cache (as `cached`): if that changes, it loads nothing and the first calls load lazily as before.
+    """
+    loaded = 0
+    for d in KERNELS:
+        try:
+            index = d._cache._cache_file._load_index()
+            current = [key[0] for key in index if key == d._cache._index_key(key[0], d.targetctx.codegen())]
+            for sig in current:
+                d.compile(sig)  # found in the cache: a load
+                loaded += 1
+        except Exception:  # noqa: BLE001, S112 — numba's internals moved: leave the loads to the first calls
+            continue
+    return loaded
+
+
 def cached() -> bool:
     """Whether every kernel has a fresh entry in numba's on-disk cache (so no call will compile).
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import viser
 
+from controllers.jit import load_cached
+
 from ..usage import DEFAULT_LIVE_EVERY, DEFAULT_RERUN_MEMORY, UsageError, check_memory_limit, check_positive, fail
 from ..warmup import ensure_compiled
 from ..world.robots import DEFAULT_ROBOT, RobotError, get_scenario, load_robot
@@ -98,6 +100,7 @@ class App:
             self.loop.set_compare(True)
         _quiet_garbage_collector()
         _return_large_buffers()
+        load_cached()  # every kernel now: a rare path's first call (the soft fallback) would stall the loop ~0.1 s
         self.loop.start()
         self.panel.start()
 
