@@ -189,10 +189,12 @@ class TaskQP(Controller):
         return _problem(*self._problem_args(terms, reference, u_nom, params, tau_ext))
 
     def _problem_args(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
-                      tau_ext: np.ndarray) -> tuple:  # fmt: skip
+                      tau_ext: np.ndarray, reference_input: bool | None = None) -> tuple:  # fmt: skip
+        """`_problem`'s arguments; `reference_input` False: the standard QP's problem (u_r at u_nom)."""
         r = reference
+        with_input = self.reference_input if reference_input is None else reference_input
         return (terms.packed, terms.layout.dtype, r.R, r.p, r.xi, u_nom, self._gains_for(params), self.lower,
-                self.upper, self.control_period, self.reference_input, tau_ext, self._cap, self.actuator_limits,
+                self.upper, self.control_period, with_input, tau_ext, self._cap, self.actuator_limits,
                 self.torque_rows)  # fmt: skip
 
     def _control(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
@@ -287,8 +289,7 @@ class TaskQP(Controller):
         block shapes, and under a push beyond the motors gave up other joints' speed rows than the standard QP
         does, at twice its collapses of μ (docs/guarantees.md, what still breaks 1). The x and duals returned
         are laid out as the one-stage problem's (`m` rows, `rows` as `problem` gives them)."""
-        args = self._problem_args(terms, reference, u_nom, params, tau_ext)
-        arm, penalties = _problem(*args[:10], False, *args[11:])[:2]
+        arm, penalties = _problem(*self._problem_args(terms, reference, u_nom, params, tau_ext, False))[:2]
         first = self.solver.solve_soft(arm, penalties)
         if not first.solved:
             return first

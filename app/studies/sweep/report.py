@@ -4,15 +4,16 @@ not, the worst runs and the command that reproduces each one.
 
 It reads only these row fields: key, status, error, controller, epsilon, min_mu, max_vdot, steps_vdot_positive,
 qp_failures, diverged, max_abs_tau, max_joint_speed, mu_recovery_s, mu_settled_after_s, mu_start, min_mu_disturbed,
-max_passivity_margin_rel, max_reference_gap_m, duration_s, step_time_us.median, axis.* and spec.*; any others are ignored (rows
-of older sweeps lack some: those checks then count as not held). A run "held" when: no QP failure (`qp_failures
-== 0`); V̇ ≤ 1e-6 on every step (`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step, or, with a push, drag or
-payload, again within 0.5 s after the disturbance ends and on every step after (`mu_recovery_s <= 0.5`; a payload
-never ends, so from 0.5 s on), or, from a start below 0.98 ε (`mu_start`: ε above q₀'s μ, outside the safe set the
-barrier keeps invariant), from 0.5 s on (`mu_settled_after_s <= 0.5`, before the run's end); no divergence; every joint ≤ 20 rad/s (`max_joint_speed`); and the passivity ledger within
-1 % of the energy in play (`max_passivity_margin_rel <= 0.01`; not with a payload, which the ledger cannot see).
-Shares are over the runs that finished (status "ok"); errors are counted apart. A run "survives" (`survives`) on
-the bounded, joint-speed and μ checks alone.
+max_passivity_margin_rel, max_reference_gap_m, duration_s, step_time_us.median, axis.* and spec.*; any others are
+ignored (rows of older sweeps lack some: those checks then count as not held). A run "held" when: no QP failure
+(`qp_failures == 0`); V̇ ≤ 1e-6 on every step (`steps_vdot_positive == 0`); μ ≥ 0.98 ε on every step, or, with a
+push, drag or payload, again within 0.5 s after the disturbance ends and on every step after (`mu_recovery_s <=
+0.5`; a payload never ends, so from 0.5 s on), or, from a start below 0.98 ε (`mu_start`: ε above q₀'s μ, outside
+the safe set the barrier keeps invariant), from 0.5 s on (`mu_settled_after_s <= 0.5`, before the run's end); no
+divergence; every joint ≤ 20 rad/s (`max_joint_speed`); and the passivity ledger within 1 % of the energy in play
+(`max_passivity_margin_rel <= 0.01`; not with a payload, which the ledger cannot see). Shares are over the runs
+that finished (status "ok"); errors are counted apart. A run "survives" (`survives`) on the bounded, joint-speed
+and μ checks alone.
 """
 
 from __future__ import annotations
@@ -224,9 +225,8 @@ def markdown(rows: list[dict[str, Any]], n_worst: int = 10, title: str = "Sweep 
     axes, table = groups(rows)
     lines = [f"# {title}", "", f"{len(rows)} runs, {sum(r.get('status') != 'ok' for r in rows)} errors. "
              f"A run holds when: no QP failure; V̇ ≤ 1e-6 W on every step; μ ≥ {MU_FRACTION} ε on every step (with "
-             f"a push, drag or payload: again within {RECOVERY_S:g} s after it ends, and on every step after; from a start "
-             f"below it, from {RECOVERY_S:g} s on); no "
-             f"divergence; every joint ≤ {MAX_JOINT_SPEED:g} rad/s; the passivity ledger's L ≤ {MAX_MARGIN_REL:g} of "
+             f"a push, drag or payload: again within {RECOVERY_S:g} s after it ends, and on every step after; from "
+             f"a start below it, from {RECOVERY_S:g} s on); no divergence; every joint ≤ {MAX_JOINT_SPEED:g} rad/s; the passivity ledger's L ≤ {MAX_MARGIN_REL:g} of "
              "the energy in play (not checked with a payload, which the ledger cannot see). Shares are over the "
              "runs that finished.", ""]  # fmt: skip
     head = ["controller", *axes, "runs", "errors", "no QP failure", "V̇ ≤ 1e-6", "μ ≥ 0.98 ε", "bounded",
