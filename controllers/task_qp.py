@@ -257,7 +257,7 @@ class TaskQP(Controller):
         self.recovering = (self.recovering or degenerate) and terms.mu < params.epsilon
         if self.recovering:
             return recovery_step(terms, reference, params, self.recovery_posture,
-                                 self.actuator_limits if self.torque_rows else None)  # fmt: skip
+                                 self.actuator_limits if self.torque_rows else None, self.reference_input)  # fmt: skip
         relaxed = capped
         qp = self.solver.solve_least_squares(qp_data)
         if qp.status in ("primal_infeasible", "max_iter_reached"):
@@ -335,12 +335,15 @@ class TaskQP(Controller):
 
 
 def recovery_step(terms: Terms, reference: ReferenceState, params: Params, posture: np.ndarray,
-                  tau_max: np.ndarray | None = None) -> Decision:  # fmt: skip
+                  tau_max: np.ndarray | None = None, passive: bool = False) -> Decision:  # fmt: skip
     """Leave a degenerate singularity: q̈ = −k_p (q − q_rec) − k_d v toward a well-conditioned posture (well
     posed for any J), while the reference is drawn onto the tool, u_r = −K (X_r ⊖ X) − D (ξ_r − ξ) with the
-    same gains, so that V is small when the QP takes over. A relaxed step: no task guarantee holds on it.
+    same gains, so that V is small when the QP takes over. A relaxed step: no barrier holds on it.
     With `tau_max` (the torque rows on) τ is clipped to the motors' box and q̈ is the model's answer to it: a
-    push beyond the motors that left μ degenerate otherwise made this law ask for 1.5e3 N·m."""
+    push beyond the motors that left μ degenerate otherwise made this law ask for 1.5e3 N·m.
+    `passive` (the proposed controller, whose u_r is its own): u_r is moved the least onto V̇ ≤ 0 at this q̈,
+    which its coefficient −Λx̃̇ allows whenever x̃̇ ≠ 0 (paper Prop. 2); the law alone let V̇ reach 6e3 W on the
+    ticks after a 60 N push beyond the wrist's motors drove μ to 0.004 ε."""
     kp, kd = params.recovery_kp, params.recovery_kd
     qdd = -kp * (terms.q - posture) - kd * terms.v
     u_r = nominal_input(reference, Goal(R=terms.R, p=terms.p), kp, kd) + kd * terms.xi
@@ -349,6 +352,9 @@ def recovery_step(terms: Terms, reference: ReferenceState, params: Params, postu
     if tau_max is not None:
         tau = np.clip(tau, -tau_max, tau_max)
         qdd = forward_dynamics(terms, tau)
+    excess, a_ur = err.vdot(qdd, u_r), err.vdot.a_ur
+    if passive and excess > 0.0 and np.linalg.norm(err.xdot) > params.vdot_row_min_speed:
+        u_r = u_r - (excess / a_ur.dot(a_ur)) * a_ur
     return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=None, V=err.V, Vdot=float(err.vdot(qdd, u_r)),
                     tau_finite=bool(np.isfinite(tau).all()), relaxed=True)  # fmt: skip
 

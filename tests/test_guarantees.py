@@ -94,13 +94,15 @@ def test_proposed_recovers_from_60_newton_pushes(scenario: str) -> None:
                          ids=["q=0", "mu=1e-9"])  # fmt: skip
 def test_proposed_leaves_a_singular_start(q0: np.ndarray) -> None:
     """At q = 0 ∇μ vanishes, so no barrier row can act: the recovery posture law takes the arm out (relaxed
-    steps), the QP takes over at μ = ε and keeps it there."""
+    steps), the QP takes over at μ = ε and keeps it there. u_r keeps V̇ ≤ 0 on the recovery's steps too (the
+    law's own u_r had V̇ > 0 on 332 of them, up to 21 W)."""
     scenario = replace(get_scenario("reachable"), q0=q0)
     session = Session(scenario, controller_name="proposed")
     mu = []
     s = experiment.run(session, 2.0, on_tick=lambda tick: mu.append(tick.command.mu))
     assert not s["diverged"] and s["qp_failures"] == 0
     assert s["min_mu"] < 1e-6 and s["relaxed_steps"] > 0
+    assert s["steps_vdot_positive"] == 0
     first_safe = next(k for k, m in enumerate(mu) if m >= EPS)
     assert first_safe < 1500 and min(mu[first_safe:]) >= 0.98 * EPS
 

@@ -144,7 +144,7 @@ def test_a_two_link_arm_loads_and_bad_names_are_one_line(tmp_path: Path, capsys:
 @pytest.mark.slow
 def test_the_panda_leaves_a_singular_start() -> None:
     """From the lowest-μ posture of a seeded search (μ ~ 1e-4, ∇μ too small to climb), `proposed` leaves on the
-    recovery posture law and, once μ ≥ ε, holds it with V̇ ≤ 0 on every step the QP decides."""
+    recovery posture law and, once μ ≥ ε, holds it, with V̇ ≤ 0 on every step (the recovery's u_r keeps it too)."""
     from dataclasses import replace
 
     from app.studies import experiment
@@ -162,7 +162,7 @@ def test_the_panda_leaves_a_singular_start() -> None:
     assert not s["diverged"] and s["qp_failures"] == 0 and s["min_mu"] < 1e-3 and s["relaxed_steps"] > 0
     first_safe = next(k for k, (mu, _, _) in enumerate(ticks) if mu >= s["epsilon"])
     assert first_safe < 1500 and min(mu for mu, _, _ in ticks[first_safe:]) >= 0.98 * s["epsilon"]  # 1.5 s, as the Gen3
-    assert all(vdot <= 1e-6 for _, vdot, relaxed in ticks if not relaxed)
+    assert all(vdot <= 1e-6 for _, vdot, _ in ticks) and s["steps_vdot_positive"] == 0
 
 
 def test_piqp_solves_the_pandas_qp_where_a_joint_rests() -> None:
