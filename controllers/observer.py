@@ -17,15 +17,27 @@ loop closes at K_O κ instead of K_O, and a slowly changing disturbance leaves a
 tool the manipulability row's prediction was off by ~0.4 1/s² and μ settled 12 % below ε (an ECBF settles at
 h = −error/α₁). So the residual is filtered by a critically damped α-β filter, an estimate r with its rate ρ,
 
-    predict r⁻ = r + ρ dt;  ν = e_k − r⁻;  r = r⁻ + α ν;  ρ = ρ + (β / dt) ν,   α = 1 − λ², β = (1 − λ)², λ = 1 − K_O dt,
+    predict r⁻ = r + ρ dt;  ν = e_k − r⁻;  r = r⁻ + α ν;  ρ = ρ + (β / dt) ν,   α = 1 − λ², β = (1 − λ)², λ = e^(−K_O dt),
 
-whose two poles sit at λ (for K_O dt ≪ 1, a double pole at −K_O). It follows ramps with no standing error in
-closed loop too (two integrators), and `estimate` is its prediction for the coming period, r + ρ dt. Capped at
-K_O dt = 1 (dead-beat). K_O = 0 switches the observer off (τ̂ = 0). On hardware the rate state amplifies
-velocity noise more than the first-order residual does; in simulation the residual is exact to O(dt).
+whose two poles sit at λ, the continuous double pole at −K_O mapped exactly, at every rate. It follows ramps with
+no standing error in closed loop too (two integrators), and `estimate` is its prediction for the coming period,
+r + ρ dt. K_O = 0 switches the observer off (τ̂ = 0). On hardware the rate state amplifies velocity noise more
+than the first-order residual does; in simulation the residual is exact to O(dt).
+
+The gain. The same κ sets how fast the loop closes: with 4 kg at the tool a swing along the barrier changes the
+payload's inertial torque faster than K_O κ follows (τ̂ on joint 2 from 49 to −13 N·m in 15 ms), the rows
+predict from a stale estimate, and μ dipped below 0.98 ε after a released drag. K_O = 400 1/s (`Params`) nearly
+halves that lag: 150 N drags on an arm carrying 2 or 4 kg, 400 runs on fresh seed 6464, recovered late in 3 at 200 and
+in none at 400 (docs/guarantees.md). The map matters at that gain: Euler's λ = 1 − K_O dt, capped at dead-beat
+(as before), is dead-beat from 400 Hz down, where the prediction triples a period-2 alternation (its gain at
+z = −1 is 0.56, 1.78 and 3 at 1 − λ = 0.4, 0.8 and 1): a loaded, dragged arm at 250 Hz reached 49 rad/s. The
+exact map gives 1 − λ = 0.33 at 1 kHz, 0.55 at 500 Hz, 0.70 at 333 Hz and 0.80 at 250 Hz, where K_O = 200 ran
+at 0.60 and 0.80 before: the low rates keep what they held.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -57,7 +69,7 @@ class DisturbanceFilter:
         observer would read). Row i of `packed` (k, layout.size) is period i's `Terms` buffer, of `v_next` and `tau`
         (k, nv) its end velocity and torque, of `dt` and `gain` (k,) its period and K_O; returns the (k, nv)
         predictions, each for the period after its row."""
-        k = np.minimum(gain * dt, 1.0)  # `filter_gain`, row by row
+        k = -np.expm1(-gain * dt)  # `filter_gain`, row by row
         predictions = _unmodelled_steps(packed, layout.dtype, v_next, tau, self.state, dt, k)
         if predictions.shape[0]:
             self.prediction = predictions[-1].copy()
@@ -98,8 +110,8 @@ class MomentumObserver:
 
 
 def filter_gain(gain: float, dt: float) -> float:
-    """The α-β filter's K_O dt, capped at 1 (dead-beat)."""
-    return min(gain * dt, 1.0)
+    """The α-β filter's 1 − λ, with its poles λ = e^(−K_O dt): K_O's continuous pole at every rate."""
+    return -math.expm1(-gain * dt)
 
 
 def tool_force(terms: Terms, tau: np.ndarray) -> np.ndarray:

@@ -82,6 +82,20 @@ def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
 
 
+def test_a_released_drag_on_a_loaded_arm_gives_mu_back_in_time() -> None:
+    """Root cause: a 4 kg payload makes the plant answer a command change with a fraction κ of what the model
+    predicts, so the observer's estimate of the payload's inertial torque closes at K_O κ, not K_O. At K_O = 200 1/s
+    a swing along the barrier after the release (τ̂ on joint 2 from 49 to −13 N·m in 15 ms) left the row's
+    prediction behind and μ dipped to 0.970 ε 0.64 s after the release (sweep seed 4545, one of 4 late of 400
+    loaded drags there). K_O = 400 1/s (observer.py): μ ≥ 0.98 ε throughout."""
+    drag = Drag(0.75, (0.007262230900237176, 0.12501307750286225, 0.2726150957955465), 150.0, 0.3, 1.0)
+    s = execute(RunSpec(scenario="reachable", duration=3.0, payload_kg=4.0, drags=(drag,),
+                        goal_position=(1.3206249031083765, -0.15971080095756848, 1.0586208323270885),
+                        goal_rpy=(np.pi, 0.0, 2.0240784651037025)))  # fmt: skip
+    assert_robust(s, passive=False)
+    assert s["min_mu"] >= 0.98 * s["epsilon"] and s["steps_vdot_positive"] == 0
+
+
 def test_a_cheap_reference_under_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     """Root cause: minimised over u_r, the paper's two blocks charged the arm's task-space acceleration only
     w₁ ‖Δu_r‖² (m/s², no inertia), its null-space motion w₂ in M. At the page's corner w₁ = 0.01, w₂ = 1000 a
