@@ -141,6 +141,12 @@ def test_report_numbers_recomputed_from_rows(sweep8) -> None:
         assert effort[-1] == f"{max(r['max_reference_gap_m'] for r in mine):.3g}", (name, eps)
 
 
+def test_a_share_reads_100_percent_only_when_every_run_held() -> None:
+    """199 of 200 printed "100 %" (and 1 of 2,000 "0 %"), hiding the run that missed; whole percents elsewhere."""
+    assert [report._pct(x) for x in (1.0, 199 / 200, 1999 / 2000, 0.5, 1 / 2000, 0.0, math.nan)] == [
+        "100 %", "99.5 %", "99.9 %", "50 %", "0.1 %", "0 %", "n/a"]
+
+
 def test_a_start_outside_the_safe_set_holds_once_it_enters_it_within_half_a_second() -> None:
     """ε = 0.06 is above the reachable start's μ (0.039): the barrier keeps a safe set it starts outside of, so the
     report asks, as after a disturbance, μ ≥ 0.98 ε from 0.5 s on; a run that ends before μ gets there fails, and a

@@ -182,7 +182,16 @@ def worst(rows: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
 
 
 def _pct(x: float) -> str:
-    return "n/a" if math.isnan(x) else f"{100 * x:.0f} %"
+    """A share as a whole percent, except where rounding would hide a run: "100 %" means all of them and "0 %"
+    none (199 of 200 read "100 %" before; now "99.5 %")."""
+    if math.isnan(x):
+        return "n/a"
+    whole = f"{100 * x:.0f}"
+    if whole == "100" and x < 1.0:
+        return f"{math.floor(1000 * x) / 10:.1f} %"
+    if whole == "0" and x > 0.0:
+        return f"{math.ceil(1000 * x) / 10:.1f} %"
+    return f"{whole} %"
 
 
 def _g(x: float) -> str:
