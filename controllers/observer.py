@@ -17,7 +17,8 @@ loop closes at K_O κ instead of K_O, and a slowly changing disturbance leaves a
 tool the manipulability row's prediction was off by ~0.4 1/s² and μ settled 12 % below ε (an ECBF settles at
 h = −error/α₁). So the residual is filtered by a critically damped α-β filter, an estimate r with its rate ρ,
 
-    predict r⁻ = r + ρ dt;  ν = e_k − r⁻;  r = r⁻ + α ν;  ρ = ρ + (β / dt) ν,   α = 1 − λ², β = (1 − λ)², λ = e^(−K_O dt),
+    predict r⁻ = r + ρ dt;  ν = e_k − r⁻;  r = r⁻ + α ν;  ρ = ρ + (β / dt) ν,
+    α = 1 − λ²,  β = (1 − λ)²,  λ = e^(−K_O dt),
 
 whose two poles sit at λ, the continuous double pole at −K_O mapped exactly, at every rate. It follows ramps with
 no standing error in closed loop too (two integrators), and `estimate` is its prediction for the coming period,

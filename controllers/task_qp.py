@@ -353,8 +353,9 @@ def recovery_step(terms: Terms, reference: ReferenceState, params: Params, postu
         tau = np.clip(tau, -tau_max, tau_max)
         qdd = forward_dynamics(terms, tau)
     excess, a_ur = err.vdot(qdd, u_r), err.vdot.a_ur
-    if passive and excess > 0.0 and np.linalg.norm(err.xdot) > params.vdot_row_min_speed:
-        u_r = u_r - (excess / a_ur.dot(a_ur)) * a_ur
+    reach = a_ur.dot(a_ur)  # zero where x̃̇ lies in the null space of a singular Λ (its pseudo-inverse)
+    if passive and excess > 0.0 and reach > 0.0 and np.linalg.norm(err.xdot) > params.vdot_row_min_speed:
+        u_r = u_r - (excess / reach) * a_ur
     return Decision(tau=tau, qdd=qdd, u_r=u_r, qp=None, V=err.V, Vdot=float(err.vdot(qdd, u_r)),
                     tau_finite=bool(np.isfinite(tau).all()), relaxed=True)  # fmt: skip
 

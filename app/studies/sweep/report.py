@@ -235,9 +235,9 @@ def markdown(rows: list[dict[str, Any]], n_worst: int = 10, title: str = "Sweep 
     lines = [f"# {title}", "", f"{len(rows)} runs, {sum(r.get('status') != 'ok' for r in rows)} errors. "
              f"A run holds when: no QP failure; V̇ ≤ 1e-6 W on every step; μ ≥ {MU_FRACTION} ε on every step (with "
              f"a push, drag or payload: again within {RECOVERY_S:g} s after it ends, and on every step after; from "
-             f"a start below it, from {RECOVERY_S:g} s on); no divergence; every joint ≤ {MAX_JOINT_SPEED:g} rad/s; the passivity ledger's L ≤ {MAX_MARGIN_REL:g} of "
-             "the energy in play (not checked with a payload, which the ledger cannot see). Shares are over the "
-             "runs that finished.", ""]  # fmt: skip
+             f"a start below it, from {RECOVERY_S:g} s on); no divergence; every joint ≤ {MAX_JOINT_SPEED:g} rad/s; "
+             f"the passivity ledger's L ≤ {MAX_MARGIN_REL:g} of the energy in play (not checked with a payload, which "
+             "the ledger cannot see). Shares are over the runs that finished.", ""]  # fmt: skip
     head = ["controller", *axes, "runs", "errors", "no QP failure", "V̇ ≤ 1e-6", "μ ≥ 0.98 ε", "bounded",
             f"joints ≤ {MAX_JOINT_SPEED:g} rad/s", "passive", "all", "median min μ", "worst min μ", "worst max V̇ (W)",
             "median step (µs)"]  # fmt: skip
