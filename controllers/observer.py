@@ -55,7 +55,8 @@ class DisturbanceFilter:
         self.reset()
 
     def reset(self) -> None:
-        self.state = np.zeros((2, self.n))  # r, the filtered signal at the last sample, and ρ, its rate per s
+        # r, the filtered signal at the last sample, ρ, its rate per s, and the last sample itself (unfiltered)
+        self.state = np.zeros((3, self.n))
         self.prediction = np.zeros(self.n)  # r + ρ dt: the estimate for the coming period
 
     def step(self, sample: np.ndarray, dt: float, gain: float) -> np.ndarray:
@@ -89,6 +90,12 @@ class MomentumObserver:
     def estimate(self) -> np.ndarray:
         """τ̂_ext for the current tick."""
         return self.filter.prediction
+
+    @property
+    def residual(self) -> np.ndarray:
+        """The last update's residual e_k, unfiltered: the mean external torque over the period just ended (to O(dt);
+        zero before the second update). The energy account prices the period's supply with it (energy_account.py)."""
+        return self.filter.state[2]
 
     def reset(self) -> None:
         """Start again at the next update (τ̂ = 0 there): after a reset of the arm or a jump of its state."""
@@ -159,14 +166,15 @@ def _unmodelled_steps(packed, layout, v_next, tau, state, dt, k):  # noqa: ANN00
 
 @kernel
 def _filter_step(state, sample, dt, k):  # noqa: ANN001, ANN202
-    """One α-β step with both poles at 1 − k on state = (value, rate), in place; returns the one-period prediction
-    as a new array."""
+    """One α-β step with both poles at 1 − k on state = (value, rate, last sample), in place; returns the one-period
+    prediction as a new array."""
     lam = 1.0 - k
     alpha, beta = 1.0 - lam * lam, k * k
     predicted = state[0] + state[1] * dt
     innovation = sample - predicted
     state[0] = predicted + alpha * innovation
     state[1] = state[1] + (beta / dt) * innovation
+    state[2] = sample
     return state[0] + state[1] * dt
 
 

@@ -112,6 +112,7 @@ from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_ba
 from .base import Command, Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
 from .jit import kernel
 from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec, spd_inverse
+from .energy_account import EnergyAccount, settle
 from .observer import MomentumObserver, filter_gain, observe
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
@@ -167,6 +168,7 @@ class TaskQP(Controller):
     def reset(self) -> None:
         """Forget the arm's history: the recovery law's state."""
         self.recovering = False  # on the recovery posture law (see `recovery_step`), until μ ≥ ε
+        self.account = EnergyAccount()
 
     def _gains_for(self, params: Params) -> np.ndarray:
         """The parameters named in `_GAINS` as one array, rebuilt only when the parameters change (with the torque
@@ -218,7 +220,8 @@ class TaskQP(Controller):
         """`Controller.tick` in one compiled call (`_tick`: the observer's update, the reference input, `_decide` and
         the reference's integration) on the common tick, with the same result; the rest as `Controller.tick`."""
         if self.recovering:
-            return super().tick(terms, reference, goal, params, observer, tau_applied, dt)
+            command, tau_ext, following = super().tick(terms, reference, goal, params, observer, tau_applied, dt)
+            return command, tau_ext, self._settled(terms, reference, command.V, observer.residual, dt, following)
         start = time.perf_counter()
         nv = self.nv  # (terms.v would make a view, ~1 µs inside a tick)
         out = np.empty(2 * nv + 6 + self._max_rows + _TICK_TAIL + nv)
@@ -227,7 +230,7 @@ class TaskQP(Controller):
         decided, V, Vdot, tau_finite, cbf, passive, joints, speeds, capped, m = _tick(
             terms.packed, terms.layout.dtype, r.R, r.p, r.xi, goal.R, goal.p, self._config, self.reference_input,
             self.torque_rows, observer.previous, observer.filter.state, tau_applied, dt,
-            filter_gain(params.observer_gain, dt), observer.started, out,
+            filter_gain(params.observer_gain, dt), observer.started, self.account.state, out,
         )  # fmt: skip
         tail = out.shape[0] - _TICK_TAIL - nv
         tau_ext = observer.updated(out[tail : tail + nv])
@@ -244,7 +247,16 @@ class TaskQP(Controller):
         else:
             decision = self._control_slow(terms, reference, out[tail + nv : tail + nv + 6], params, tau_ext)
         command = self._command(start, terms, reference, params, decision)
-        return command, tau_ext, reference.integrate(command.u_r, dt)
+        return command, tau_ext, self._settled(terms, reference, command.V, observer.residual, dt,
+                                               reference.integrate(command.u_r, dt))  # fmt: skip
+
+    def _settled(self, terms: Terms, reference: ReferenceState, V: float, residual: np.ndarray, dt: float,
+                 following: ReferenceState) -> ReferenceState:  # fmt: skip
+        """`following`, the reference integrated from this tick's, drawn by the proposed controller's energy account
+        (`energy_account.py`; the standard QP's reference runs on u_nom alone)."""
+        if self.reference_input:
+            self.account.settle(terms, reference, V, residual, dt, following)
+        return following
 
     def _control_slow(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                       tau_ext: np.ndarray) -> Decision:  # fmt: skip
@@ -506,12 +518,13 @@ _TICK_TAIL = 6 + 9 + 3 + 6  # `_tick` writes u_nom, then the next reference's R,
 
 @kernel
 def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, config, reference_input, torque_rows, previous,  # noqa: ANN001, ANN202
-          observer_state, tau_applied, tick_dt, observer_k, started, out):  # noqa: ANN001, ANN202
+          observer_state, tau_applied, tick_dt, observer_k, started, account, out):  # noqa: ANN001, ANN202
     """`TaskQP.tick` in one call: the observer's update (`observer.observe`, in place on its state), the reference
     input (`reference_input_kernel`), `_decide` and, where it decided, the reference integrated over `tick_dt`
-    with its u_r. `config` is `TaskQP._config` (one argument instead of eight: each costs its unboxing). Writes
-    τ̂_ext, u_nom and the next reference's R, p, ξ at the end of `out` (`_TICK_TAIL`, after `_decide`'s part) and
-    returns `_decide`'s figures; nothing of the reference where it did not decide."""
+    with its u_r and, for the proposed QP, drawn by its energy account (`energy_account.settle`, on `account`).
+    `config` is `TaskQP._config` (one argument instead of eight: each costs its unboxing). Writes τ̂_ext, u_nom and
+    the next reference's R, p, ξ at the end of `out` (`_TICK_TAIL`, after `_decide`'s part) and returns `_decide`'s
+    figures; nothing of the reference where it did not decide."""
     nv = tau_applied.shape[0]
     g = _N_GAINS
     gains, o = config[:g], g + 5
@@ -528,6 +541,8 @@ def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, config, referenc
                       out)  # fmt: skip
     if figures[0]:
         R, p, xi = integrate_kernel(ref_R, ref_p, ref_xi, out[nv : nv + 6], tick_dt)
+        if reference_input and figures[3]:  # τ is finite: this reference is the next one (else Python falls back)
+            settle(packed, layout, ref_R, ref_p, ref_xi, figures[1], observer_state[2], tick_dt, account, R, p, xi)
         for i in range(3):
             for j in range(3):
                 out[tail + nv + 6 + 3 * i + j] = R[i, j]

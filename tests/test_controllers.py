@@ -21,6 +21,7 @@ from controllers import (
     nominal_input,
 )
 from controllers.barrier import manipulability_row
+from controllers.energy_account import EnergyAccount
 from controllers.passivity import task_error
 from controllers.qp import Constraint, Objective, QpSolver
 from tests.gen3 import Q0_PAPER
@@ -104,10 +105,11 @@ def test_the_one_call_tick_decides_as_the_step_by_step_path(robot: RobotModel, p
 @pytest.mark.parametrize("torque_rows", [False, True])
 def test_the_fused_tick_is_the_loop_step_by_step(robot: RobotModel, paper_states: list, name: str,
                                                 torque_rows: bool) -> None:  # fmt: skip
-    """`TaskQP.tick` (the observer's update, the reference input, the step and the reference's integration in one
-    compiled call) gives exactly what `Controller.tick` gives calling them one by one: the command, τ̂_ext, the
-    next reference and the observer's state, on states where rows bind, with torques applied that the model does
-    not explain (a push, as the observer reads it)."""
+    """`TaskQP.tick` (the observer's update, the reference input, the step, the reference's integration and, for the
+    proposed QP, its energy account's draw in one compiled call) gives exactly what `Controller.tick` and then
+    `EnergyAccount.settle` give calling them one by one: the command, τ̂_ext, the next reference, the account's and
+    the observer's state, on states where rows bind, with torques applied that the model does not explain (a push,
+    as the observer reads it), from an account in debt (V₀ = 0, so that it draws)."""
     model = robot.model
     limits = np.array([39.0] * 4 + [9.0] * 3)
     ctrl = make_controller(name, Q0_PAPER, joint_limits=(model.lowerPositionLimit, model.upperPositionLimit),
@@ -121,9 +123,16 @@ def test_the_fused_tick_is_the_loop_step_by_step(robot: RobotModel, paper_states
         fused, stepwise = MomentumObserver(7), MomentumObserver(7)
         for observer in (fused, stepwise):
             observer.update(before, applied, dt, PARAMS.observer_gain)
+        in_debt = np.r_[0.0, 0.0, 1.0, t.xi - s.reference.xi]  # V₀ = 0, Ŝ = 0, started, last x̃̇
+        ctrl.account.state[:] = in_debt
         a, b = ctrl.tick(t, s.reference, s.goal, PARAMS, fused, applied, dt), Controller.tick(
             ctrl, t, s.reference, s.goal, PARAMS, stepwise, applied, dt)  # fmt: skip
         (cmd_a, tau_a, ref_a), (cmd_b, tau_b, ref_b) = a, b
+        if ctrl.reference_input:
+            account = EnergyAccount()
+            account.state[:] = in_debt
+            assert account.settle(t, s.reference, cmd_b.V, stepwise.residual, dt, ref_b) > 0.0
+            np.testing.assert_array_equal(ctrl.account.state, account.state)
         for field in ("tau", "qdd", "u_r"):
             np.testing.assert_array_equal(getattr(cmd_a, field), getattr(cmd_b, field))
         timing = {"build_time_s", "solve_time_s"}

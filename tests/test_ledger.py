@@ -3,8 +3,9 @@ the margin under pushes.
 
 Observed (3 s runs, 1 kHz): with no external force L ≤ 0 exactly (max L = 0, V never rises) for proposed
 on `paper` and for unconstrained on `paper` until just before its singular blow-up; on `reachable` max
-L = 4.3e-8 J for both (5.8e-9 J before the reference moved with the period's mean twist; before the QP of
-terms, proposed's V̇ ≤ 0 row held V̇ = 0 in the model while the zero-order hold let V creep up to 2.1e-5 J). Under four 20 N pushes on `reachable` the unconstrained law's
+L = 4.3e-8 J for unconstrained, the zero-order hold's (5.8e-9 J before the reference moved with the period's
+mean twist), and 1.5e-12 J for proposed, whose energy account gives it back (4.3e-8 J before the account; before
+the QP of terms, proposed's V̇ ≤ 0 row held V̇ = 0 in the model while the hold let V creep up to 2.1e-5 J). Under four 20 N pushes on `reachable` the unconstrained law's
 max L is 8.9e-7 J against 9.7 J supplied (7.4e-7 before the reference's step; 7.0e-7 with RK4 plant
 steps); under the guarantee tests' four 60 N pushes proposed keeps
 max L = 0 (`paper`, 84 J supplied) and 2.1e-7 J (`reachable`, 80 J).
@@ -47,7 +48,7 @@ def run(session: Session, duration: float, schedule: dict[int, dict] | None = No
     "controller, scenario, duration, bound_J",
     [
         ("proposed", "paper", 3.0, 1e-12),
-        ("proposed", "reachable", 3.0, 1e-7),
+        ("proposed", "reachable", 3.0, 1e-10),  # the energy account (controllers/energy_account.py)
         ("unconstrained", "paper", 0.55, 1e-12),  # it blows up at the singularity at 0.61 s
         ("unconstrained", "reachable", 3.0, 1e-7),
     ],

@@ -1,9 +1,9 @@
-"""The plant's integrator (`--integrator`, app/world/sim.py): the Runge-Kutta step is MuJoCo's own, it follows the
-held-torque dynamics far closer than the semi-implicit Euler step, and it takes the plant's integration error out
-of the passivity ledger's undisturbed margin.
+"""The plant's integrator (`--integrator`, app/world/sim.py): the Runge-Kutta step is MuJoCo's own, and it follows
+the held-torque dynamics far closer than the semi-implicit Euler step.
 
-Observed (16 random goals of seed 4711, `reachable`, 3 s at 1 kHz, `proposed`): with Euler plant steps 13 of 16
-within 10 µJ (max 2.2e-5 J), with RK4 16 of 16 (max 6.8e-6 J).
+Observed before the proposed controller's energy account (16 random goals of seed 4711, `reachable`, 3 s at 1 kHz,
+`proposed`): with Euler plant steps 13 of 16 within the ledger's 10 µJ (max 2.2e-5 J), with RK4 16 of 16 (max 6.8e-6
+J). The account now gives back what either step creates (tests/test_energy_account.py).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from app.studies.runspec import RunSpec, execute
+from app.studies.runspec import RunSpec
 from app.world.drag import ActiveDrag, Spring
 from app.world.robots import get_scenario
 from app.world.session import Session
@@ -80,19 +80,6 @@ def test_rk4_follows_the_held_torque_dynamics_closer_than_euler() -> None:
         euler_error = np.abs(ends["euler"] - ends["fine"]).max()
         rk4_error = np.abs(ends["rk4"] - ends["fine"]).max()
         assert euler_error > 1e-6 and rk4_error < 1e-3 * euler_error, (euler_error, rk4_error)
-
-
-def test_an_rk4_plant_takes_its_integration_error_out_of_the_undisturbed_ledger() -> None:
-    """The worst of seed 4711's 16 goals with Euler plant steps: 2.2e-5 J created, above the criterion's 10 µJ;
-    with RK4 plant steps the controller's own share stays, 6.8e-6 J."""
-    spec = dict(scenario="reachable", duration=3.0, goal_position=(-1.4158428132067629, 0.2937216086738456,
-                0.8683030886526679), goal_rpy=(np.pi, 0.0, -0.5207304825965537))  # fmt: skip
-    euler, rk4 = (execute(RunSpec(**spec, integrator=name)) for name in ("euler", "rk4"))
-    assert euler["integrator"] == "euler" and rk4["integrator"] == "rk4" and rk4["sim_dt_s"] == 0.001
-    for s in (euler, rk4):
-        assert not s["diverged"] and s["steps_vdot_positive"] == 0 and s["max_abs_supplied_energy"] == 0.0
-    assert euler["max_passivity_margin"] > 1e-5 > rk4["max_passivity_margin"]
-    assert rk4["max_passivity_margin"] < 0.5 * euler["max_passivity_margin"]
 
 
 def test_the_integrator_is_part_of_a_runs_spec_and_command_line() -> None:
