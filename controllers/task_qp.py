@@ -163,12 +163,13 @@ class TaskQP(Controller):
         # Rows at most (the ECBF, both ends of every range, the speeds, the torque box, the reference's speeds,
         # V̇ ≤ 0): `_decide` writes their multipliers after q̈, u_r and τ in one buffer.
         self._max_rows = 1 + 2 * nv + nv + 2 * nv + 2 + 1
+        self.account = EnergyAccount()  # the proposed QP's (`energy_account.py`); the standard QP leaves it unused
         self.reset()
 
     def reset(self) -> None:
-        """Forget the arm's history: the recovery law's state."""
+        """Forget the arm's history: the recovery law's state and the energy account (which restarts at the next V)."""
         self.recovering = False  # on the recovery posture law (see `recovery_step`), until μ ≥ ε
-        self.account = EnergyAccount()
+        self.account.restart()
 
     def _gains_for(self, params: Params) -> np.ndarray:
         """The parameters named in `_GAINS` as one array, rebuilt only when the parameters change (with the torque
