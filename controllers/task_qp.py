@@ -110,9 +110,9 @@ import numpy as np
 from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
 from .base import Command, Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
+from .energy_account import EnergyAccount, settle
 from .jit import kernel
 from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec, spd_inverse
-from .energy_account import EnergyAccount, settle
 from .observer import MomentumObserver, filter_gain, observe
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
