@@ -10,9 +10,15 @@ joint every `--segment` ticks), keeping every torque inside the box, to lower th
 knowing the push for its whole duration. Each step's sensitivities are finite differences of the rollout itself,
 whose plant steps are the run's (integrator, push at the tool point), so what it finds is a torque program the
 simulated arm really follows. A local optimum from two starts: a peak it does not bring below a bound is no
-proof that none can. Prints one JSON line per run and a summary.
+proof that none can.
+
+`--planner causal` asks instead what lookahead buys without foresight: a receding-horizon planner that every
+`--every` ticks knows only the state and the push's force at that moment, assumes the force persists over the
+next `--horizon` ticks, plans them by the same linear programming (`--iterations` steps, from its last plan) and
+applies the plan's first `--every` ticks. Prints one JSON line per run and a summary.
 
     scripts/python scripts/push_oracle.py SWEEP_DIR [--controller proposed] [--over 20] [--limit N] [--shard I/N]
+    scripts/python scripts/push_oracle.py SWEEP_DIR --planner causal --iterations 8 [--held]
 """
 
 from __future__ import annotations
@@ -89,6 +95,11 @@ class Rollout:
 
     def speeds(self, torques: np.ndarray) -> np.ndarray:
         return self._run(lambda k: torques[k], torques.shape[0])[1]
+
+    def end_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The plant's state after the last `speeds` or `brake` call."""
+        d = self.data
+        return d.qpos.copy(), d.qvel.copy(), d.act.copy(), float(d.time)
 
     def brake(self) -> np.ndarray:
         """The push-aware brake's torques over the window (see the module docstring)."""
@@ -168,49 +179,81 @@ def improve(rollout: Rollout, base: np.ndarray, segment: int, iterations: int,
     return program(z), best, accepted
 
 
+def replan(window: PushWindow, horizon: int, every: int, segment: int, iterations: int) -> float:
+    """The causal planner's peak joint speed over the window (see the module docstring); its first plan starts
+    from the controller's torques."""
+    n, push_ticks = window.torques.shape[0], window.push_ticks
+    plan = np.vstack([window.torques, np.repeat(window.torques[-1:], horizon, axis=0)])[:horizon]
+    state, peak = window.state, 0.0
+    for t0 in range(0, n, every):
+        pushing = t0 < push_ticks  # what the planner knows: the push acts now (its force), or not
+        seen = PushWindow(window.session, state, plan, np.zeros_like(plan), horizon if pushing else 0, window.force)
+        plan = improve(Rollout(seen), plan, segment, iterations)[0]
+        steps = min(every, n - t0)
+        actual = PushWindow(window.session, state, plan[:steps], np.zeros((steps, plan.shape[1])),
+                            max(0, push_ticks - t0), window.force)  # fmt: skip
+        plant = Rollout(actual)
+        peak = max(peak, float(np.abs(plant.speeds(plan[:steps])).max()))
+        state = plant.end_state()
+        plan = np.vstack([plan[every:], np.repeat(plan[-1:], every, axis=0)])
+    return peak
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sweep", type=Path, help="a sweep's results directory (its runs.jsonl)")
     p.add_argument("--controller", default="proposed")
     p.add_argument("--over", type=float, default=20.0, help="only runs whose max joint speed exceeds this, rad/s")
+    p.add_argument("--held", action="store_true", help="the runs at or below --over instead")
     p.add_argument("--limit", type=int, default=None, help="at most this many runs")
     p.add_argument(
         "--shard", default="0/1", metavar="I/N", help="every N-th selected run from the I-th (parallel jobs)"
     )
     p.add_argument("--tail", type=float, default=0.03, help="window after the push's end, s (default 0.03)")
     p.add_argument("--segment", type=int, default=10, help="ticks per torque segment (default 10)")
-    p.add_argument("--iterations", type=int, default=40)
+    p.add_argument("--iterations", type=int, default=40, help="linear programs per plan (default 40)")
+    p.add_argument("--planner", choices=("oracle", "causal"), default="oracle")
+    p.add_argument("--horizon", type=int, default=100, help="the causal planner's horizon, ticks (default 100)")
+    p.add_argument("--every", type=int, default=10, help="the causal planner replans every this many ticks")
     args = p.parse_args(argv)
     rows = [json.loads(line) for line in (args.sweep / "runs.jsonl").open()]
     rows = [r for r in rows if r.get("status") == "ok" and r.get("spec.controller") == args.controller
-            and len(r.get("pushes") or []) == 1 and r["max_joint_speed"] > args.over][: args.limit]  # fmt: skip
+            and len(r.get("pushes") or []) == 1 and (r["max_joint_speed"] > args.over) != args.held][: args.limit]  # fmt: skip
     shard, shards = (int(x) for x in args.shard.split("/"))
     rows = rows[shard::shards]
     results = []
     for i, row in enumerate(rows, 1):
         start = time.perf_counter()
         window = push_window(spec_of(row), args.tail)
-        rollout = Rollout(window)
-        brake = rollout.brake()
-        result = {"key": row["key"], "run_peak": window.peak, "brake_peak": float(np.abs(rollout.speeds(brake)).max())}
-        for name, base in (("controller", window.torques), ("brake", brake)):
-            torques, peak, accepted = improve(rollout, base, args.segment, args.iterations)
-            result[f"from_{name}"] = {
-                "peak": peak,
-                "accepted_steps": accepted,
-                "mean_change_of_limit": float((np.abs(torques - base) / rollout.limits).mean()),
-            }
-        result["oracle_peak"] = min(result["from_controller"]["peak"], result["from_brake"]["peak"])
+        result = {"key": row["key"], "run_peak": window.peak}
+        if args.planner == "causal":
+            result["planner_peak"] = replan(window, args.horizon, args.every, args.segment, args.iterations)
+        else:
+            rollout = Rollout(window)
+            brake = rollout.brake()
+            result["brake_peak"] = float(np.abs(rollout.speeds(brake)).max())
+            for name, base in (("controller", window.torques), ("brake", brake)):
+                torques, peak, accepted = improve(rollout, base, args.segment, args.iterations)
+                result[f"from_{name}"] = {
+                    "peak": peak,
+                    "accepted_steps": accepted,
+                    "mean_change_of_limit": float((np.abs(torques - base) / rollout.limits).mean()),
+                }
+            result["planner_peak"] = min(result["from_controller"]["peak"], result["from_brake"]["peak"])
         result["wall_s"] = time.perf_counter() - start
         results.append(result)
         print(json.dumps(result), flush=True)
         print(f"push_oracle: {i}/{len(rows)} runs", file=sys.stderr)
     if results:
-        below = sum(r["oracle_peak"] <= args.over for r in results)
-        print(json.dumps({"runs": len(results), f"oracle_peak_at_most_{args.over:g}": below,
-                          f"brake_peak_at_most_{args.over:g}": sum(r["brake_peak"] <= args.over for r in results),
-                          "median_run_peak": statistics.median(r["run_peak"] for r in results),
-                          "median_oracle_peak": statistics.median(r["oracle_peak"] for r in results)}))  # fmt: skip
+        bound = 20.0
+        summary = {"planner": args.planner, "runs": len(results),
+                   "run_peak_at_most_20": sum(r["run_peak"] <= bound for r in results),
+                   "planner_peak_at_most_20": sum(r["planner_peak"] <= bound for r in results),
+                   "median_run_peak": statistics.median(r["run_peak"] for r in results),
+                   "median_planner_peak": statistics.median(r["planner_peak"] for r in results)}  # fmt: skip
+        if args.planner == "oracle":
+            summary["brake_peak_at_most_20"] = sum(r["brake_peak"] <= bound for r in results)
+        print(json.dumps(summary))
     return 0
 
 

@@ -80,3 +80,10 @@ def test_where_the_motors_can_hold_the_push_the_brake_holds_the_arm(oracle: Modu
     assert (np.abs(brake) <= rollout.limits + 1e-9).all()
     start_speed = np.abs(window.state[1]).max()
     assert np.abs(rollout.speeds(brake)).max() < start_speed < 0.05 * window.peak
+
+
+def test_the_causal_planner_hands_the_plant_on_from_plan_to_plan(oracle: ModuleType, window) -> None:
+    """With no planning steps the receding-horizon planner applies the controller's own torques, 10 ticks a plan, each
+    from where the last left the plant and with the push's remaining ticks: the run's own peak again."""
+    horizon = window.torques.shape[0]  # the first plan holds all of them; a shorter one pads with its last torque
+    assert oracle.replan(window, horizon, every=10, segment=10, iterations=0) == pytest.approx(window.peak, abs=1e-6)
