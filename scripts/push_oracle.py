@@ -8,8 +8,8 @@ joint speed one tick on, under MuJoCo's inertia, bias and the push's joint torqu
 barrier). From each, sequential linear programming improves a piecewise-constant correction (one value per
 joint every `--segment` ticks), keeping every torque inside the box, to lower the peak |v_i| over the window,
 knowing the push for its whole duration. Each step's sensitivities are finite differences of the rollout itself,
-whose plant steps are the run's (integrator, push at the tool point), so what it finds is a torque program the
-simulated arm really follows. A local optimum from two starts: a peak it does not bring below a bound is no
+which steps the run's own plant (`Sim`: its integrator, the push at the tool point, the motors' clamp), so what it
+finds is a torque program the simulated arm really follows. A local optimum from two starts: a peak it does not bring below a bound is no
 proof that none can.
 
 `--planner causal` asks instead what lookahead buys without foresight: a receding-horizon planner that every
@@ -81,16 +81,15 @@ def push_window(spec: RunSpec, tail: float) -> PushWindow:
 
 
 class Rollout:
-    """The plant from the window's state under a torque program, stepped as `Sim.step` steps it (the push at the
-    tool point on the push's ticks); returns every tick's joint velocities."""
+    """The run's own plant (the session's `Sim`) from the window's state under a torque program, the push on the
+    push's ticks; returns every tick's joint velocities."""
 
     def __init__(self, window: PushWindow) -> None:
-        sim = window.session.sim
-        self.model, self.data = sim.model, mujoco.MjData(sim.model)
+        self.sim = sim = window.session.sim
+        self.model, self.data = sim.model, sim.data
         self.window = window
-        self.actuators, self.dofs = sim.map.actuator, sim.map.dof
+        self.dofs = sim.map.dof
         self.site = sim.model.site(window.session.description.tool_site).id
-        self.body = int(sim.model.site_bodyid[self.site])
         self.limits = sim.plant_config.torque_limits
 
     def speeds(self, torques: np.ndarray) -> np.ndarray:
@@ -106,21 +105,20 @@ class Rollout:
         return self._run(self._brake_torque, self.window.torques.shape[0])[0]
 
     def _run(self, torque_at, n: int) -> tuple[np.ndarray, np.ndarray]:
-        m, d, w = self.model, self.data, self.window
-        mujoco.mj_resetData(m, d)
+        sim, d, w = self.sim, self.data, self.window
+        mujoco.mj_resetData(self.model, d)
         d.qpos[:], d.qvel[:], d.act[:], d.time = w.state
-        mujoco.mj_forward(m, d)
+        mujoco.mj_forward(self.model, d)
         torques, speeds = np.empty((n, self.dofs.shape[0])), np.empty((n, self.dofs.shape[0]))
+        sim.set_push(w.force if w.push_ticks > 0 else np.zeros(3))
         for k in range(n):
+            if k == w.push_ticks:
+                sim.set_push(np.zeros(3))
             torques[k] = tau = torque_at(k)
-            d.ctrl[self.actuators] = tau
-            if k < w.push_ticks:  # as Sim._apply_push: the force at the tool point, moved to the body's COM
-                d.xfrc_applied[self.body, :3] = w.force
-                d.xfrc_applied[self.body, 3:] = np.cross(d.site_xpos[self.site] - d.xipos[self.body], w.force)
-            else:
-                d.xfrc_applied[self.body] = 0.0
-            mujoco.mj_step(m, d)
-            speeds[k] = d.qvel[self.dofs]
+            sim.set_torque(tau)
+            sim.step(1)
+            speeds[k] = sim.state()[1]
+        sim.set_push(np.zeros(3))
         return torques, speeds
 
     def _brake_torque(self, k: int) -> np.ndarray:
