@@ -70,6 +70,7 @@ class Controller(ABC):
     """Task-space torque controller for the arm tracking the reference system."""
 
     name: ClassVar[str]
+    learns_payload: ClassVar[bool] = False  # the model takes on an estimated payload while this controller runs
 
     def step(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
              tau_ext: np.ndarray | None = None) -> Command:  # fmt: skip

@@ -55,6 +55,12 @@ class EnergyAccount:
         """Start again at the next tick's V (the arm was reset or this controller takes over)."""
         self.state[:] = 0.0
 
+    def rebase(self, payload_change: float) -> None:
+        """The model took on `payload_change` kg at the tool (payload.py): V's kinetic part grew by ½ Δm |x̃̇_lin|² at
+        the same state (Λ gains Δm on its linear block), which is no energy the loop created."""
+        if self.state[2]:
+            self.state[0] += 0.5 * payload_change * float(self.state[3:6] @ self.state[3:6])
+
     def settle(self, terms: Terms, reference: ReferenceState, V: float, residual: np.ndarray, dt: float,
                following: ReferenceState) -> float:  # fmt: skip
         """`settle` on this account: `reference` is this tick's, `following` the one integrated from it (moved in

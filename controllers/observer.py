@@ -109,6 +109,18 @@ class MomentumObserver:
         return self.updated(observe(terms.packed, terms.layout.dtype, self.previous, tau_applied, self.filter.state,
                                      dt, filter_gain(gain, dt), self.started))  # fmt: skip
 
+    def rebase(self, terms: Terms, carried: np.ndarray) -> None:
+        """The model changed under the observer (it took on a payload): record this tick's p and Cᵀ v − g again from
+        `terms`, the same state under the new model, and take `carried`, the external torque that the model now
+        explains (N·m), off the estimate, its last sample and its prediction, so that neither the next residual nor
+        τ̂ counts it twice."""
+        if self.started:
+            self.previous[0] = terms.M @ terms.v
+            self.previous[1] = terms.C.T @ terms.v - terms.g
+            self.filter.state[0] -= carried
+            self.filter.state[2] -= carried
+            self.filter.prediction = self.filter.prediction - carried
+
     def updated(self, prediction: np.ndarray) -> np.ndarray:
         """Record an update that `observe` made in place on `previous` and `filter.state` (compiled callers run it
         inside their own kernel: `task_qp`); returns τ̂_ext."""

@@ -44,6 +44,7 @@ class Params:
     barrier_torque_share: float = 0.9  # a barrier may demand what this share of the motors' torque range delivers (barrier.py)
     joint_margin: float = 0.05  # joint-range barriers sit this far inside the MJCF ranges, rad
     observer_gain: float = 400.0  # K_O of the external-torque observer, 1/s (observer.py; 0: off)
+    payload_window: float = 2.0  # forgetting time of the payload estimate, s (payload.py; 0: off, the model as the MJCF)
     max_joint_speed: float = 10.0  # every joint's speed limit |v_i| ≤ this, rad/s (barrier.py)
     joint_speed_gain: float = 20.0  # its first-order CBF gain γ, 1/s
     ref_max_speed: float = 1.5  # the reference's linear speed limit, m/s (reference.py)

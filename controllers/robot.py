@@ -166,6 +166,16 @@ class RobotModel:
         # place, so no getter per tick), the tool frame's fixed placement on its joint, and the chain masks.
         self._kernel_inputs = (d.M, d.C, d.g, d.J, d.dJ, joint.rotation, joint.translation,
                                frame.placement.rotation.copy(), frame.placement.translation.copy(), *chain)  # fmt: skip
+        self._tool_joint, self._tool_inertia = frame.parentJoint, pin.Inertia(model.inertias[frame.parentJoint])
+        self.payload = 0.0  # kg carried at the tool frame's origin beyond the MJCF (`set_payload`)
+
+    def set_payload(self, mass: float) -> None:
+        """Carry a point mass (kg) at the tool frame's origin on top of the MJCF's tool body (0: the MJCF alone): the
+        payload the controllers' model has learnt (payload.py). Every later `terms` includes it."""
+        placement = self.model.frames[self._fid].placement
+        point = pin.Inertia(float(mass), placement.translation, np.zeros((3, 3)))
+        self.model.inertias[self._tool_joint] = self._tool_inertia + point
+        self.payload = float(mass)
 
     @classmethod
     def from_mjcf(cls, path: str | Path, tool_frame: str = "tool") -> RobotModel:

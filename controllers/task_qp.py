@@ -141,6 +141,7 @@ class TaskQP(Controller):
     leaves the tick to Python, two compiled calls around piqp's solve (and its soft fallback)."""
 
     reference_input: ClassVar[bool]  # u_r is a decision variable (proposed) or fixed to u_nom (standard)
+    learns_payload: ClassVar[bool] = True  # the session's model takes on the payload it estimates (payload.py)
 
     def __init__(self, joint_lower: np.ndarray, joint_upper: np.ndarray, recovery_posture: np.ndarray,
                  control_period: float, actuator_limits: np.ndarray | None = None, torque_rows: bool = False,

@@ -75,15 +75,19 @@ def test_a_joint_torque_is_estimated_on_its_joint() -> None:
     assert np.abs(np.delete(estimate, 3)).max() < 0.02
 
 
-def test_a_payload_reads_as_its_weight() -> None:
-    """A 2 kg point mass at the tool that only the plant has: once the arm has sagged to rest, τ̂ is its weight,
-    −Jᵀ (0, 0, m g), with J the tool point's Jacobian, within 0.5 %."""
+def test_a_payload_reads_as_its_weight_less_what_the_model_carries() -> None:
+    """A 2 kg point mass at the tool that only the plant has: once the arm has sagged to rest, τ̂ plus the weight of
+    the share the model has learnt to carry (controllers/payload.py) is the payload's weight, −Jᵀ (0, 0, m g), with J
+    the tool point's Jacobian, within 0.5 %. The model does carry some, so the rebase is exercised: counted twice or
+    not at all, the carried weight would be off by its share."""
     session = still_session(plant=PlantOptions(payload_kg=2.0))
     settle(session, 4.0)
     tick = session.tick()
-    assert np.abs(tick.v).max() < 0.05
+    carried = session.robot.payload
+    assert np.abs(tick.v).max() < 0.05 and carried >= 0.5
     weight = tool_jacobian_transpose_force(session, np.array([0.0, 0.0, -2.0 * 9.81]))
-    assert np.abs(tick.tau_ext_estimate - weight).max() <= 0.005 * np.abs(weight).max()
+    held = tick.tau_ext_estimate + (carried / 2.0) * weight
+    assert np.abs(held - weight).max() <= 0.005 * np.abs(weight).max()
 
 
 def test_filter_tracks_a_ramp_without_standing_error_and_is_off_at_zero_gain() -> None:

@@ -119,8 +119,10 @@ def test_run_with_a_payload_reports_the_plant_and_the_model_error(tmp_path: Path
     assert s["plant"] == {"payload_kg": 1.5, "joint_damping": 0.0, "joint_friction": 0.0, "torque_limits": None}
     ideal = summary_of(tmp_path, *base)
     assert ideal["plant"]["payload_kg"] == 0.0 and ideal["max_passivity_margin"] < 1e-4
-    # Nothing pushed (S = 0), yet V rose by joules: the unmodelled 14.7 N load, which the ledger exposes.
-    assert s["max_abs_supplied_energy"] == 0.0 and s["max_passivity_margin"] > 0.5
+    # Nothing pushed (S = 0), yet V rose by a quarter joule: the unmodelled 14.7 N load, less the share the model
+    # learnt to carry (controllers/payload.py), which the ledger exposes.
+    assert 0.0 < s["max_model_payload_kg"] < 1.5
+    assert s["max_abs_supplied_energy"] == 0.0 and s["max_passivity_margin"] > 0.1
     assert s["final_goal_position_error_m"] > ideal["final_goal_position_error_m"] + 0.05
     assert s["steps_vdot_positive"] == 0  # the controller's model still predicts V̇ ≤ 0
 

@@ -42,12 +42,13 @@ def test_a_payload_no_longer_runs_away(scenario: str, kg: float) -> None:
 
 
 def test_a_payload_hangs_the_tool_m_g_over_k_p_below_its_reference() -> None:
-    """`max_reference_gap_m`, the measure of a reference wound up against a disturbance: a payload alone stretches
-    the task spring by m g / K_p and no further (at rest, K_p (p_r − p) carries the weight at the tool), and the
+    """`max_reference_gap_m`, the measure of a reference wound up against a disturbance: a payload the model does not
+    carry stretches the task spring by m g / K_p and no further (at rest, K_p (p_r − p) carries the weight at the tool), and the
     summary's figure is the largest ‖p_r − p‖ of the run's ticks and its end, the tool placed by pinocchio's own
     kinematics."""
     spec = RunSpec(scenario="reachable", duration=4.0, payload_kg=1.0)
     session = spec.session()
+    session.params = session.params.with_(payload_window=0.0)  # the model learns none of it (controllers/payload.py)
     gaps: list[float] = []
     s = execute(spec, session=session, on_tick=lambda tick: gaps.append(
         float(np.linalg.norm(tick.reference.p - session.robot.tool_pose(tick.q).translation))))
@@ -67,6 +68,21 @@ def test_a_loaded_arm_falling_toward_the_barrier_is_braked_in_time() -> None:
     s = execute(spec)
     assert_robust(s, passive=False)
     assert s["min_mu"] >= 0.98 * s["epsilon"] and s["max_abs_tau"] <= 39.0
+
+
+def test_a_loaded_arm_the_motors_cannot_hold_keeps_mu_once_the_model_learns_its_payload() -> None:
+    """Root cause: 4 kg that the model lacks make the wrist some 100 times heavier than the model believes, so the
+    plant answers a command change with a small fraction of the rows' prediction and τ̂ catches up only at K_O times
+    that fraction. Within the Gen3's motors, with joint 2 at its limit, the arm falls and the μ row, met with wrist
+    accelerations of 10³ rad/s² the plant does not follow, let μ slide to 0.86 ε at 2.7 s (sweep seed 3132, one of
+    12 late of 200; told half the payload, the model held all 12). The payload estimate (controllers/payload.py)
+    learns a share of it from the arm's own motion: μ ≥ 0.98 ε from 0.5 s on."""
+    spec = RunSpec(scenario="reachable", duration=3.0, payload_kg=4.0, torque_limits="gen3", qp_torque_limits=True,
+                   goal_position=(-0.812895226359209, -0.812572187142309, 1.193834817826988),
+                   goal_rpy=(np.pi, 0.0, 1.8743614888162456))  # fmt: skip
+    s = execute(spec)
+    assert_robust(s, passive=False)
+    assert s["max_abs_tau"] <= 39.0 and s["max_model_payload_kg"] <= 4.0
 
 
 def test_a_drag_on_a_loaded_arm_stays_bounded() -> None:

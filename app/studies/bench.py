@@ -101,8 +101,9 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
 
     Returns {"floor": {"pinocchio": [...], "piqp": [...]}, NAME: {"total", "terms", "qp_build", "qp_solve",
     "observer", "rest": [...]}}. A controller's step is what a tick runs for it: the model terms, the external-torque
-    observer's update and the controller's step."""
-    robot, observer, dt = session.robot, session.observer, session.dt
+    observer's update (with the payload estimate's, for the QP controllers: "observer") and the controller's step."""
+    robot, observer, payload, dt = session.robot, session.observer, session.payload, session.dt
+    rated = session.description.max_payload_kg
     controllers = {name: session.controller(name) for name in CONTROLLER_NAMES}
     piqp_solvers = {}
     problems = _floor_problems(session, states, params)
@@ -134,6 +135,7 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
 
     def controller(name: str) -> Callable[[range, bool], None]:
         ctrl, phases = controllers[name], out[name]
+        learns = ctrl.learns_payload
 
         def run(block: range, keep: bool) -> None:
             for i in block:
@@ -142,6 +144,8 @@ def time_steps(session: Session, states: list[BenchState], params: Params, repea
                 terms = robot.terms(state.q, state.v)
                 terms_done = time.perf_counter()
                 tau_ext = observer.update(terms, state.tau_applied, dt, params.observer_gain)
+                if learns:
+                    payload.update(terms, observer.residual, robot.payload, dt, params.payload_window, rated)
                 observed = time.perf_counter()
                 command = ctrl.step(terms, state.reference, u_noms[i], params, tau_ext)
                 done = time.perf_counter()

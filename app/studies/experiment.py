@@ -273,6 +273,8 @@ def summarize(session: Session, stats: RunStats, diverged_at: float | None, wall
         "max_joint_speed": stats.max_joint_speed,
         "max_kinetic_energy": stats.max_kinetic_energy,
         "max_external_force_estimate_error": stats.max_force_error,
+        "payload_estimate_kg": session.payload.mass,  # m̂ at the end (controllers/payload.py)
+        "max_model_payload_kg": session.most_payload_carried,  # the most the model carried of it
         "max_reference_gap_m": max(stats.max_reference_gap, reference_error),  # over the ticks and the end state
         "plant": session.sim.plant.as_dict(),
         "qp_torque_limits": session.qp_torque_limits,

@@ -271,5 +271,8 @@ class InteractionPanel:
         plant = self.loop.session.sim.plant
         pending = "" if self._requested == plant else " · **changes at the next reset**"
         saturated = f", saturated {self.loop.saturated_ticks} ticks" if plant.torque_limits else ""
-        lines.append(f"**Plant** {'ideal (= model)' if plant.ideal else plant.describe()}{saturated}{pending}")
+        session = self.loop.session
+        learnt = (f" · model carries {session.robot.payload:g} kg (estimate {session.payload.mass:.2f} kg)"
+                  if session.robot.payload else "")  # fmt: skip
+        lines.append(f"**Plant** {'ideal (= model)' if plant.ideal else plant.describe()}{saturated}{learnt}{pending}")
         return lines

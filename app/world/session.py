@@ -33,6 +33,7 @@ from controllers import (
 from controllers.base import Controller
 from controllers.linalg import dot
 from controllers.observer import tool_force
+from controllers.payload import PayloadEstimate, carried_payload
 from controllers.sampling import sampling_margin
 
 from .drag import Spring
@@ -194,6 +195,7 @@ class Session:
                        tool_site=self.description.tool_site, plant=self.plant, integrator=self.integrator)  # fmt: skip
         self.ledger = PassivityLedger()
         self.observer = MomentumObserver(self.robot.nv)
+        self.payload = PayloadEstimate(self.robot.nv)  # what the QP controllers' model learns the arm carries
         self._next_plant: PlantOptions | None = None
         self._dead_grab = -1  # a grab that a reset ended: its later target updates are ignored
         if self.goal is None:
@@ -298,6 +300,9 @@ class Session:
         self._state: tuple[int, np.ndarray, np.ndarray] | None = None  # (sim.moves, q, v) at the last tick's end
         self.ledger.restart()
         self.observer.reset()
+        self.payload.reset()
+        self.robot.set_payload(0.0)
+        self.most_payload_carried = 0.0  # the heaviest payload the model carried since the reset, kg
         for controller in self._controllers.values():
             controller.reset()
         if s.reference_position is None:
@@ -332,6 +337,28 @@ class Session:
         q, v = self.sim.state()
         return self.robot.terms(q, v)
 
+    def _learn_payload(self, controller: Controller, terms: Terms, q: np.ndarray, v: np.ndarray,
+                       params: Params) -> None:  # fmt: skip
+        """Update the payload estimate from this tick's residual and let the model carry its share (payload.py);
+        where it changes, the observer and the energy account are rebased on the same state under the new model.
+        A controller that does not learn runs on the MJCF alone."""
+        carried = self.robot.payload
+        if controller.learns_payload:
+            estimate = self.payload.update(terms, self.observer.residual, carried, self.dt, params.payload_window,
+                                           self.description.max_payload_kg)  # fmt: skip
+            target = carried_payload(estimate, carried)
+        else:
+            self.payload.pause()
+            target = 0.0
+        if target == carried:
+            return
+        self.robot.set_payload(target)
+        self.most_payload_carried = max(self.most_payload_carried, target)
+        self.observer.rebase(self.robot.terms(q, v), self.payload.carried_torque(terms, target - carried))
+        account = getattr(controller, "account", None)
+        if account is not None:
+            account.rebase(target - carried)
+
     def tick(self) -> Tick:
         """Run one control period and report it."""
         self._apply_requests()
@@ -344,6 +371,7 @@ class Session:
         terms_done = time.perf_counter()
         # The observer takes the torque applied over the last tick; the reference for the next one comes along.
         command, tau_ext, ref_next = controller.tick(terms, ref, goal, params, self.observer, sim.applied, dt)
+        self._learn_payload(controller, terms, q, v, params)
         done = time.perf_counter()
         ledger = self.ledger.observe(command.V)
         tau = command.tau
