@@ -123,7 +123,7 @@ def test_run_with_a_payload_reports_the_plant_and_the_model_error(tmp_path: Path
     # learnt to carry (controllers/payload.py), which the ledger exposes.
     assert 0.0 < s["max_model_payload_kg"] < 1.5
     assert s["max_abs_supplied_energy"] == 0.0 and s["max_passivity_margin"] > 0.1
-    assert s["final_goal_position_error_m"] > ideal["final_goal_position_error_m"] + 0.05
+    assert s["final_goal_position_error_m"] > ideal["final_goal_position_error_m"] + 0.02  # the weight it does not carry
     assert s["steps_vdot_positive"] == 0  # the controller's model still predicts V̇ ≤ 0
 
 

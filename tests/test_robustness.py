@@ -133,9 +133,14 @@ def test_a_straight_wrist_at_500_hz_stays_bounded() -> None:
     that mode grew ×3.3 a tick, alternating. A 150 N drag on an arm carrying 2 kg held the wrist there (seed
     9494): 646 rad/s at 1.95 s. The QP lowers such rates to 1/dt (sampling.sampled_null_damping)."""
     drag = Drag(1.25, (0.2008495838614315, 0.21609916421491307, -0.05441135808179959), 150.0, 0.3, 1.0)
-    s = execute(RunSpec(scenario="reachable", duration=2.6, payload_kg=2.0, drags=(drag,), control_rate=500.0,
-                        goal_position=(0.6808798865399215, -1.1133535663154381, 0.12287086564062338),
-                        goal_rpy=(np.pi, 0.0, 0.8517067190851826)))  # fmt: skip
+    spec = RunSpec(scenario="reachable", duration=2.6, payload_kg=2.0, drags=(drag,), control_rate=500.0,
+                   goal_position=(0.6808798865399215, -1.1133535663154381, 0.12287086564062338),
+                   goal_rpy=(np.pi, 0.0, 0.8517067190851826))  # fmt: skip
+    session = spec.session()
+    # The model as the MJCF: one that learns the payload (controllers/payload.py) models the wrist heavier, and its
+    # rate stays below 2/dt on this run; the lowering is what this case tests.
+    session.params = session.params.with_(payload_window=0.0)
+    s = execute(spec, session=session)
     assert_robust(s, passive=False)
     assert s["min_sampling_margin"] < 1.0  # eq. 9 itself is unstable on this run: the QP's lowering is what holds
 
