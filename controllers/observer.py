@@ -136,7 +136,7 @@ def filter_gain(gain: float, dt: float) -> float:
 
 def tool_force(terms: Terms, tau: np.ndarray) -> np.ndarray:
     """The force at the tool that a joint torque τ stands for, J̄ᵀτ (linear part, N): for τ = Jᵀ F, exactly F."""
-    return _tool_force(terms.packed, terms.layout.dtype, tau)
+    return tool_force_kernel(terms.packed, terms.layout.dtype, tau)
 
 
 def tool_force_distance(terms: Terms, tau_a: np.ndarray, tau_b: np.ndarray) -> float:
@@ -191,7 +191,8 @@ def _filter_step(state, sample, dt, k):  # noqa: ANN001, ANN202
 
 
 @kernel
-def _tool_force(packed, layout, tau):  # noqa: ANN001, ANN202
+def tool_force_kernel(packed, layout, tau):  # noqa: ANN001, ANN202
+    """`tool_force` inside a kernel: J̄ᵀτ's linear part (N) at the `Terms` buffer `packed`."""
     t = packed.view(layout)[0]
     force = np.zeros(3)
     for j in range(tau.shape[0]):
@@ -201,7 +202,7 @@ def _tool_force(packed, layout, tau):  # noqa: ANN001, ANN202
 
 @kernel
 def _tool_force_distance(packed, layout, tau_a, tau_b):  # noqa: ANN001, ANN202
-    return np.sqrt(np.sum(_tool_force(packed, layout, tau_a - tau_b) ** 2))
+    return np.sqrt(np.sum(tool_force_kernel(packed, layout, tau_a - tau_b) ** 2))
 
 
 @kernel

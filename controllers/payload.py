@@ -47,6 +47,7 @@ import numpy as np
 
 from .jit import kernel
 from .linalg import dot
+from .observer import tool_force_kernel
 from .robot import Terms
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (the MJCF's default)
@@ -96,9 +97,7 @@ def carried_payload(estimate: float, carried: float) -> float:
     """The payload (kg) the model should carry, given m̂ and what it carries now: `SHARE` of m̂ in whole
     `QUANTUM` steps, raised at once, lowered only once the share is a whole step below."""
     target = SHARE * max(estimate, 0.0)
-    if target >= carried + QUANTUM:
-        return QUANTUM * math.floor(target / QUANTUM)
-    if target < carried - QUANTUM:
+    if target >= carried + QUANTUM or target < carried - QUANTUM:
         return QUANTUM * math.floor(target / QUANTUM)
     return carried
 
@@ -107,7 +106,7 @@ def carried_payload(estimate: float, carried: float) -> float:
 def _estimate(packed, layout, residual, carried, state, dt, forget, prior, limit, gravity, other):  # noqa: ANN001, ANN202
     """One update of `PayloadEstimate.state` in place (module docstring); returns m̂. The first update records the
     tool point's velocity, the second the payload-free residual and ā, the later ones regress, unless this period or
-    the last one felt a force that no payload explains (more than `other` N at the tool)."""
+    the last one felt a force that no payload explains (more than `other` N at the tool, J̄ᵀ of the rest)."""
     t = packed.view(layout)[0]
     nv = residual.shape[0]
     e_last, a_last, v_last = state[:nv], state[nv : nv + 3], state[nv + 3 : nv + 6]
@@ -117,11 +116,9 @@ def _estimate(packed, layout, residual, carried, state, dt, forget, prior, limit
         a = (v_p - v_last) / dt
         weight = _through_tool(t.J, gravity - a)  # J_pᵀ(g − ā): a unit payload's torque over the period
         e = residual + carried * weight  # the payload-free model's residual: add back what the model carries
-        # What no payload explains: e less its best fit by a payload of any mass, as a force at the tool (J̄ᵀ).
+        # What no payload explains: e less its best fit by a payload of any mass, as a force at the tool.
         unexplained = e - dot(weight, e) / max(dot(weight, weight), 1e-12) * weight
-        force = np.zeros(3)
-        for j in range(nv):
-            force += t.Jbar[j, :3] * unexplained[j]
+        force = tool_force_kernel(packed, layout, unexplained)
         disturbed = dot(force, force) > other * other
         if count >= 2.0 and not disturbed and state[nv + 9] == 0.0:
             y = _through_tool(t.J, a_last - a)  # −J_pᵀΔā
