@@ -36,7 +36,11 @@ def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None)
         else:
             session.controller(name)
     qp.warm_up()  # piqp's path, which a step along the scenario does not reach
-    tick = session.tick()  # a run's statistics (app/studies/experiment.py) fold chunks of ticks like this one
+    # A tick of a controller whose model learns the payload (controllers/payload.py: the estimate's kernels, which a
+    # tick of the first controller does not reach); a run's statistics (app/studies/experiment.py) fold chunks of
+    # ticks like this one.
+    session.request(controller="proposed")
+    tick = session.tick()
     packed, layout, one = np.stack([tick.terms.packed]), tick.terms.layout, np.ones(1)
     min_sampling_margin(packed, layout, session.params, session.dt)
     sampling_margin(tick.terms, session.params, session.dt)  # the page reads it (`Tick.sampling_margin`)
