@@ -256,6 +256,16 @@ def _softened(G, h, c, penalties):  # noqa: ANN001, ANN201
 
 
 @kernel
+def priced_out(duals, penalties):  # noqa: ANN001, ANN201
+    """Whether the hard solution with these multipliers is not the soft problem's (`QpSolver.solve_soft`): a
+    row j of penalties_j > 0 whose multiplier exceeds penalties_j is cheaper to violate than to keep."""
+    for j in range(duals.shape[0]):
+        if penalties[j] > 0.0 and duals[j] > penalties[j]:
+            return True
+    return False
+
+
+@kernel
 def _rows(G, h, working):  # noqa: ANN001, ANN201
     """The working rows of G (column-major, as piqp reads them) and of h."""
     idx = np.flatnonzero(working)

@@ -89,7 +89,13 @@ joint ranges (PENALTY_*), always feasible, and continuous in the data. The propo
 the arm's acceleration from the physical rows as the standard QP decides it, then u_r for V̇ ≤ 0 and the
 reference's speeds at that acceleration (`TaskQP._conflicted`). Dropping rows in turn instead (as
 before) switched the active set from tick to tick under a push beyond the motors' strength and left the joints
-at 10² rad/s; the joint-speed rows went first, which is the wrong way round. Such steps count as relaxed. Where the
+at 10² rad/s; the joint-speed rows went first, which is the wrong way round. Such steps count as relaxed. Rows
+that nearly depend on one another can also all hold and meet only far away, where holding them takes any
+torque: without the torque rows nothing bounds it (1.07e4 N·m for one tick at the far slider corner). Their
+multipliers then exceed their prices, and since the soft solve keeps exactly every row whose multiplier is below
+its price (an exact penalty), without the torque rows the soft solve is taken wherever it differs from the hard
+one (`qp.priced_out`). With them the box bounds the hard answer, which stands (the soft one gave up range rows
+the box could still meet, and joints ran faster after it). Where the
 manipulability barrier is degenerate — μ < ε with a gradient too small to climb at bounded torque (∇μ
 vanishes at q = 0) — no barrier-based law can leave; the steps then follow a joint-space posture law toward
 a well-conditioned posture (`recovery_step`), relaxed, until μ ≥ ε, where the barrier takes over.
@@ -116,7 +122,7 @@ from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec, spd_in
 from .observer import MomentumObserver, filter_gain, observe
 from .params import Params
 from .passivity import passivity_row, task_error, task_error_kernel
-from .qp import PROJECTION_TOL, QpSolution, QpSolver, Whitened, projected, whiten
+from .qp import PROJECTION_TOL, QpSolution, QpSolver, Whitened, priced_out, projected, whiten
 from .reference import Goal, ReferenceState, integrate_kernel, nominal_input, reference_input_kernel
 from .robot import Terms
 from .sampling import sampled_damping, sampled_null_damping
@@ -274,7 +280,8 @@ class TaskQP(Controller):
                                  self.actuator_limits if self.torque_rows else None, self.reference_input)  # fmt: skip
         relaxed = capped
         qp = self.solver.solve_least_squares(qp_data)
-        if qp.status in ("primal_infeasible", "max_iter_reached"):
+        far = qp.solved and not self.torque_rows and priced_out(qp.duals, penalties)  # rows that meet far away
+        if qp.status in ("primal_infeasible", "max_iter_reached") or far:
             # The rows conflict (the motors' box cannot meet them all): the least costly violation, by priority
             # (PENALTY_*), feasible whenever the torque box is (always: it bounds q̈ alone); with a reference
             # input, the arm's part first (`_conflicted`).
@@ -478,15 +485,15 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
     binding, relaxed, number of rows); decided is False, and nothing is written, where the barrier is degenerate,
     the data are not finite or the projection cannot certify its answer: Python then takes the step
     (`TaskQP._control_slow`)."""
-    w, _, V, vdot, hold, rows, capped, degenerate = _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains,
-                                                             lower, upper, dt, reference_input, tau_ext, tau_cap,
-                                                             tau_max, torque_rows)  # fmt: skip
+    w, penalties, V, vdot, hold, rows, capped, degenerate = _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom,
+                                                                     gains, lower, upper, dt, reference_input,
+                                                                     tau_ext, tau_cap, tau_max, torque_rows)  # fmt: skip
     m = w.h.shape[0]
     nv = packed.view(layout)[0].v.shape[0]
     if degenerate or not w.finite or out.shape[0] < 2 * nv + 6 + m:
         return False, V, 0.0, False, False, False, False, False, capped, m
     ok, x, duals = projected(w.L, w.x0, w.violated, w.G, w.h, w.c, tol)
-    if not ok:
+    if not ok or (not torque_rows and priced_out(duals, penalties)):
         return False, V, 0.0, False, False, False, False, False, capped, m
     binds = False  # a hold cut binds
     if reference_input:

@@ -530,3 +530,20 @@ def test_soft_solve_is_exact_where_the_rows_agree_and_least_violating_where_they
     assert solver.solve_least_squares(w).status == "primal_infeasible"
     soft = solver.solve_soft(w, np.array([1.0, 1e3, 0.0]))
     assert soft.solved and soft.x[1] <= 0.2 + 1e-7 and abs(soft.x[0]) < 1e-3
+
+
+def test_nearly_parallel_rows_are_priced_out_exactly_where_the_soft_solve_gives_them_up() -> None:
+    """Two rows that meet only far away (x₀ ≥ 1 and x₀ ≤ 10⁻³ x₁: x₁ ≥ 10³) are held by the hard QP with
+    multipliers of ~10⁶. `priced_out` says so against prices of 10³, and there the soft solve (the exact penalty)
+    gives them up and stays near x₀ = 0; against prices of 10⁹ it keeps both and is the hard solution."""
+    from controllers.qp import priced_out, whiten
+
+    solver = QpSolver()
+    G = np.array([[-1.0, 0.0], [1.0, -1e-3]])
+    w = whiten(np.eye(2), np.zeros(2), G, np.array([-1.0, 0.0]), np.zeros(2, bool))
+    hard = solver.solve_least_squares(w)
+    assert hard.solved and hard.x[1] >= 1e3 - 1e-6 and hard.duals.max() > 1e5
+    cheap, dear = np.full(2, 1e3), np.full(2, 1e9)
+    assert priced_out(hard.duals, cheap) and not priced_out(hard.duals, dear)
+    assert np.linalg.norm(solver.solve_soft(w, cheap).x) < 10.0
+    assert np.allclose(solver.solve_soft(w, dear).x, hard.x, rtol=1e-6)

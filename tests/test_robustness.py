@@ -127,6 +127,27 @@ def test_a_cheap_reference_under_a_drag_on_a_loaded_arm_stays_bounded() -> None:
     assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
 
 
+@pytest.mark.parametrize("goal, yaw, w2, offset", [
+    ((0.5252441676619762, -0.7751463406124718, 0.1332249864719286), -2.22652141695586, 1000.0,
+     (0.2848584204896404, -0.07287238680327783, 0.05954238421276635)),  # seed 4343: 1.07e4 N·m for one tick
+    ((-1.400502579726465, -0.6718256511046269, 0.17616846360788768), 0.6622690412038477, 10.0,
+     (0.20531452690021837, -0.12811951104795194, 0.17728884886696405)),  # seed 6262: diverged, 1.07e5 N·m
+], ids=["spike", "diverged"])  # fmt: skip
+def test_rows_that_meet_only_far_away_are_priced_not_bought_at_the_far_corner(goal: tuple, yaw: float, w2: float,
+                                                                             offset: tuple) -> None:  # fmt: skip
+    """Root cause: at the page's far corner (ε = 0.005, w₁ = 0.01, K_P^ref = 20, K_D^ref = 0.5) on an arm carrying
+    4 kg under a 150 N drag, the μ row's braking barrier, two joint-range rows and a joint-speed row bound
+    together with whitened normals nearly dependent (smallest singular value 0.008 on seed 4343): their exact
+    intersection cost multipliers of 3.7e6 against a range row's price of 1e5, and on the unlimited plant the
+    step asked 1.07e4 N·m for one tick (seed 4343) or diverged at 2.63 s (1.07e5 N·m, seed 6262). A multiplier
+    above its row's price now hands the tick to the priced solve (`qp.priced_out`): 113 and 1.8e3 N·m."""
+    drag = Drag(0.75, offset, 150.0, 0.3, 1.0)
+    s = execute(RunSpec(scenario="reachable", duration=3.0, payload_kg=4.0, drags=(drag,), epsilon=0.005, w1=0.01,
+                        w2=w2, kp_ref=20.0, kd_ref=0.5, goal_position=goal, goal_rpy=(np.pi, 0.0, yaw)))  # fmt: skip
+    assert_robust(s, passive=False)
+    assert s["max_abs_tau"] <= 5e3 and s["steps_vdot_positive"] == 0
+
+
 def test_a_straight_wrist_at_500_hz_stays_bounded() -> None:
     """Root cause: the null-space damping's rate d λmax(N_a M⁻¹) is ~2000 1/s with the wrist straight (q₆ ≈ 0,
     joints 5 and 7 coaxial, their counter-rotation a self-motion of ~5e-4 kg·m²), past 2/dt at 500 Hz, so
