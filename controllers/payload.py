@@ -50,7 +50,6 @@ from .linalg import dot
 from .observer import tool_force_kernel
 from .robot import Terms
 
-GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², world frame (the MJCF's default)
 PRIOR = 10.0  # S₀, in S_yy's units ((N·m/kg)²/s): below this much evidence m̂ stays near zero
 SHARE = 0.75  # the share of m̂ that the model takes on
 QUANTUM = 0.25  # kg: the model's payload changes in these steps
@@ -60,8 +59,9 @@ OTHER_FORCE = 2.0  # N at the tool: a residual that no payload explains beyond t
 class PayloadEstimate:
     """m̂ for one arm since the last `reset`, updated once per control tick after the observer."""
 
-    def __init__(self, nv: int) -> None:
+    def __init__(self, nv: int, gravity: np.ndarray) -> None:
         self.nv = nv
+        self.gravity = np.array(gravity, dtype=float)  # m/s², world frame: the model's (`RobotModel.model.gravity`)
         # e's and ā's last values, the tool point's last velocity, then S_yz, S_yy, the updates seen (0–2) and whether
         # the last period felt another force.
         self.state = np.zeros(nv + 3 + 3 + 4)
@@ -78,7 +78,7 @@ class PayloadEstimate:
         carrying `carried` kg at the tool; `window` is T (s, 0: off) and `limit` m_max (kg: the arm's rated payload)."""
         if window > 0.0:
             self.mass = _estimate(terms.packed, terms.layout.dtype, residual, carried, self.state, dt,
-                                  math.exp(-dt / window), PRIOR, limit, GRAVITY, OTHER_FORCE)  # fmt: skip
+                                  math.exp(-dt / window), PRIOR, limit, self.gravity, OTHER_FORCE)  # fmt: skip
         return self.mass
 
     def pause(self) -> None:
@@ -90,7 +90,7 @@ class PayloadEstimate:
         """The joint torque (N·m) that `mass` kg at the tool puts on the arm at the last period's mean acceleration,
         m J_pᵀ(g − ā): what the observer stops seeing once the model carries it."""
         a = self.state[self.nv : self.nv + 3]
-        return mass * (terms.J[:3].T @ (GRAVITY - a))
+        return mass * _through_tool(terms.J, self.gravity - a)
 
 
 def carried_payload(estimate: float, carried: float) -> float:

@@ -195,7 +195,8 @@ class Session:
                        tool_site=self.description.tool_site, plant=self.plant, integrator=self.integrator)  # fmt: skip
         self.ledger = PassivityLedger()
         self.observer = MomentumObserver(self.robot.nv)
-        self.payload = PayloadEstimate(self.robot.nv)  # what the QP controllers' model learns the arm carries
+        # What the QP controllers' model learns the arm carries.
+        self.payload = PayloadEstimate(self.robot.nv, self.robot.model.gravity.linear)
         self._next_plant: PlantOptions | None = None
         self._dead_grab = -1  # a grab that a reset ended: its later target updates are ignored
         if self.goal is None:
