@@ -192,8 +192,8 @@ class TaskQP(Controller):
     def problem(self, terms: Terms, reference: ReferenceState, u_nom: np.ndarray, params: Params,
                 tau_ext: np.ndarray) -> tuple:  # fmt: skip
         """The QP (`Whitened`), each row's violation penalty for the fallback solve, V, V̇ as an affine function of x
-        ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the hold row's data (x̃̇ and
-        f = e + ΛQJ̄x̃̇, (12,), zeros for the standard QP; `hold_value`), the row layout (index of the V̇ row or −1,
+        ((n + 1,): coefficients, constant; over q̈ and u_r for both controllers), the hold row's data
+        (f = e + ΛQJ̄x̃̇, (6,), zeros for the standard QP; `hold_value`), the row layout (index of the V̇ row or −1,
         end of the joint-range rows), whether any barrier demand was capped, and whether the manipulability barrier
         is degenerate."""
         return _problem(*self._problem_args(terms, reference, u_nom, params, tau_ext))
@@ -296,7 +296,8 @@ class TaskQP(Controller):
         if self.reference_input and not relaxed:
             qp, passive_hold = self._held(qp, qp_data, terms, vdot, hold)
         qdd, u_r, tau, Vdot, tau_finite, cbf_active, passivity_active, joints_active, speed_active = _unpack(
-            qp.x, qp.duals, terms.packed, terms.layout.dtype, u_nom, vdot, rows, ACTIVE_MULTIPLIER
+            qp.x, qp.duals, terms.packed, terms.layout.dtype, u_nom, vdot, rows, ACTIVE_MULTIPLIER,
+            self.actuator_limits, self.torque_rows
         )
         return Decision(tau, qdd, u_r, qp, V, Vdot, tau_finite, cbf_active, passivity_active or passive_hold, relaxed,
                         joints_active, speed_active)  # fmt: skip
@@ -390,7 +391,7 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
      max_speed, g_speed, ref_speed, ref_rate, g_ref) = gains  # fmt: skip
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
-    xdot, e, V, a_qdd, a_ur, b_vdot, A_qdd, r0 = task_error_kernel(
+    xdot, e, V, a_qdd, a_ur, b_vdot, _, r0 = task_error_kernel(
         packed, layout, ref_R, ref_p, ref_xi, kp, k_R, kd_lin, kd_ang
     )
     n = nv + 6 if reference_input else nv
@@ -464,10 +465,9 @@ def _problem(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, d
     vdot[:nv] = a_qdd
     vdot[nv : nv + 6] = a_ur
     vdot[nv + 6] = b_vdot
-    hold = np.zeros(12)  # x̃̇ and f = e + Λ Q J̄ x̃̇, for the hold row (`hold_value`; proposed only)
+    hold = np.zeros(6)  # f = e + Λ Q J̄ x̃̇, for the hold row (`hold_value`; proposed only)
     if reference_input:
-        hold[:6] = xdot
-        hold[6:] = e + mat_vec(t.Lambda, mat_vec(t.Q, mat_vec(t.Jbar, xdot)))
+        hold[:] = e + mat_vec(t.Lambda, mat_vec(t.Q, mat_vec(t.Jbar, xdot)))
     always = np.zeros(m, dtype=np.bool_)  # the manipulability and V̇ rows bind together on most barrier ticks
     always[0] = True
     if with_vdot:
@@ -512,7 +512,7 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
                 return False, V, 0.0, False, False, False, False, False, capped, m
             G, h, violated, duals, binds = G_cut, h_cut, violated_cut, all_duals[:m], binds or all_duals[k] > active
     qdd, u_r, tau, Vdot, tau_finite, cbf, passive, joints, speeds = _unpack(x, duals, packed, layout, u_nom, vdot,
-                                                                            rows, active)  # fmt: skip
+                                                                            rows, active, tau_max, torque_rows)  # fmt: skip
     passive = passive or binds
     out[:nv] = qdd
     out[nv : nv + 6] = u_r
@@ -573,7 +573,7 @@ def hold_value(packed, layout, hold, vdot, dt, x):  # noqa: ANN001, ANN201
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     n = x.shape[0]
-    xdot, f = hold[:6], hold[6:]
+    f = hold
     xdd = mat_vec(t.J, x[:nv]) + t.Jdot_v - x[nv:]
     Lambda_xdd = mat_vec(t.Lambda, xdd)
     g = dot(vdot[:n], x) + vdot[n] + 0.5 * dt * dot(xdd, Lambda_xdd + f)
@@ -615,15 +615,19 @@ def reference_speed_rows(xi, max_speed, max_rate, gain, nv):  # noqa: ANN001, AN
 
 
 @kernel
-def _unpack(x, duals, packed, layout, u_nom, vdot, rows, active):  # noqa: ANN001, ANN202
+def _unpack(x, duals, packed, layout, u_nom, vdot, rows, active, tau_max, torque_rows):  # noqa: ANN001, ANN202
     """q̈, u_r (u_nom when it is not a variable), τ = M q̈ + C v + g, V̇ at the solution, whether τ is finite, and
     whether the manipulability row, the V̇ row, any joint-range row and any joint-speed row bind (multiplier above
-    `active`)."""
+    `active`). With the torque rows τ is clipped to their box: the solvers meet it to their tolerance (4e-8 N·m
+    over on one tick of 3,600 runs within the Gen3's motors), which the plant would clip and count as saturated."""
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     qdd = x[:nv].copy()
     u_r = x[nv:].copy() if x.shape[0] > nv else u_nom.copy()
     tau = mat_vec(t.M, qdd) + t.nle
+    if torque_rows:
+        for i in range(nv):
+            tau[i] = min(max(tau[i], -tau_max[i]), tau_max[i])
     Vdot = dot(vdot[:nv], qdd) + dot(vdot[nv : nv + 6], u_r) + vdot[nv + 6]
     vdot_row, joints_end, speed_end = rows
     joints = speeds = False

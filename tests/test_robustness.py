@@ -278,3 +278,15 @@ def test_a_push_beyond_the_wrist_motors_is_survived_where_the_standard_qp_surviv
     s = execute(BEYOND_THE_WRIST)
     assert_robust(s)
     assert s["relaxed_steps"] > 0 and s["steps_vdot_positive"] == 0 and s["saturated_steps"] == 0
+
+
+def test_within_the_motors_tau_never_leaves_their_box() -> None:
+    """The QP meets its torque rows to its solvers' tolerance, and the plant clips what is over (sweep seed 6262:
+    4e-8 N·m over joint 2's 39 at 0.89 s of this 60 N push beyond the motors, one saturated step). τ is clipped to
+    the box, so |τ| ≤ τ_max holds to the bit and no step saturates."""
+    spec = RunSpec(scenario="reachable", duration=1.0, torque_limits="gen3", qp_torque_limits=True,
+                   goal_position=(1.0238066799465455, 0.08909983226679469, 0.9545903089725816),
+                   goal_rpy=(np.pi, 0.0, 0.35891146219360914),
+                   pushes=(Push(0.75, (18.44234942953164, 8.250267802630615, 56.49613109500447), 0.2),))  # fmt: skip
+    s = execute(spec)
+    assert s["saturated_steps"] == 0 and s["max_abs_tau"] <= 39.0 and s["qp_failures"] == 0
