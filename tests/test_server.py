@@ -302,8 +302,11 @@ def test_serve_stops_on_a_signal_within_two_seconds(tmp_path: Path, sig: signal.
         time.sleep(1.0)
         started = time.perf_counter()
         proc.send_signal(sig)
-        assert proc.wait(5) == 0
-        assert time.perf_counter() - started < 2.0
+        code = proc.wait(5)
+        elapsed = time.perf_counter() - started
+        log = proc.stderr.read()  # its own account of the stop ("stopped in … s"), for a failure's message
+        assert code == 0, log
+        assert elapsed < 2.0, (elapsed, log)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import gc
+import os
 import signal
 import sys
 import threading
@@ -151,7 +152,7 @@ def _return_large_buffers(threshold: int = 256 * 1024) -> bool:
 
 
 def serve(args: argparse.Namespace) -> int:
-    """Run the web app until Ctrl-C or SIGTERM."""
+    """Run the web app until Ctrl-C or SIGTERM, then exit the process (0); 1 if it could not start."""
     options = ServeOptions.from_args(args)
     for option, port in (("--port", options.port), ("--rerun-grpc-port", options.rerun_grpc_port),
                          ("--rerun-web-port", options.rerun_web_port)):  # fmt: skip
@@ -191,4 +192,7 @@ def serve(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     print(f"passivity-cbf: stopped in {time.perf_counter() - started:.2f} s", file=sys.stderr, flush=True)
-    return 0
+    # Everything is saved, flushed and closed: skip the interpreter's teardown of viser's, numba's and MuJoCo's
+    # modules, 0.5 s of a 0.6 s stop on a busy 2-core host (the stop above takes 0.03 s), the part load stretches.
+    sys.stdout.flush()
+    os._exit(0)
