@@ -561,8 +561,9 @@ def _tick(packed, layout, ref_R, ref_p, ref_xi, goal_R, goal_p, config, referenc
 
 
 @kernel
-def hold_value(packed, layout, hold, vdot, dt, x):  # noqa: ANN001, ANN201
-    """The hold row at a decision x = (q̈, u_r): V̇ at the period's mean relative velocity and its gradient,
+def hold_value(packed, layout, f, vdot, dt, x):  # noqa: ANN001, ANN201
+    """The hold row at a decision x = (q̈, u_r), f from `_problem`: V̇ at the period's mean relative velocity and its
+    gradient,
 
         g(x) = (x̃̇ + ½ dt x̃̈)ᵀ (Λ x̃̈ + f) = V̇(x) + ½ dt x̃̈ᵀ (Λ x̃̈ + f),   x̃̈ = J q̈ + J̇ v − u_r,  f = e + Λ Q J̄ x̃̇,
 
@@ -573,7 +574,6 @@ def hold_value(packed, layout, hold, vdot, dt, x):  # noqa: ANN001, ANN201
     t = packed.view(layout)[0]
     nv = t.v.shape[0]
     n = x.shape[0]
-    f = hold
     xdd = mat_vec(t.J, x[:nv]) + t.Jdot_v - x[nv:]
     Lambda_xdd = mat_vec(t.Lambda, xdd)
     g = dot(vdot[:n], x) + vdot[n] + 0.5 * dt * dot(xdd, Lambda_xdd + f)
