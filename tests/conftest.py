@@ -1,4 +1,5 @@
-"""Shared fixtures: the one robot model (from the MJCF in assets/) and a MuJoCo world of the same file."""
+"""Shared fixtures (the one robot model from the MJCF in assets/, a MuJoCo world of the same file) and the units
+the suite's two workers take."""
 
 from __future__ import annotations
 
@@ -8,6 +9,14 @@ import pytest
 from app.world.sim import Sim
 from controllers import RobotModel
 from tests.gen3 import Q0_PAPER, ROBOT_XML, SCENE_XML
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The units pytest-xdist hands its workers (`--dist loadgroup`, pyproject.toml): a test file, so its module
+    fixtures start once, and the browser tests of every file together, so one Chromium draws at a time."""
+    for item in items:
+        group = "browser" if item.get_closest_marker("browser") else item.path.stem
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="session")
