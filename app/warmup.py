@@ -45,6 +45,7 @@ def warm_up(progress: Callable[[int, int, str], None] = lambda i, n, name: None)
     min_sampling_margin(packed, layout, session.params, session.dt)
     sampling_margin(tick.terms, session.params, session.dt)  # the page reads it (`Tick.sampling_margin`)
     tool_force_distances(packed, layout, np.stack([tick.tau_ext_estimate]), np.stack([tick.tau_applied]))
+    session.payload.carried_torque(session.terms(), 0.0)  # the model's payload changing (`Session._learn_payload`)
     DisturbanceFilter(len(tick.v)).steps_unmodelled(packed, layout, np.stack([tick.v]), np.stack([tick.tau_applied]),
                                                      one * session.dt, one)  # fmt: skip
 

@@ -42,7 +42,9 @@ class ReferenceState(NamedTuple):
 
     @classmethod
     def at_rest(cls, R: np.ndarray, p: np.ndarray) -> ReferenceState:
-        return cls(R=np.array(R, dtype=float), p=np.array(p, dtype=float), xi=np.zeros(6))
+        """At (R, p) with zero twist; R is copied in C order (pinocchio's poses are column-major), the layout the
+        kernels were compiled for: another layout is another specialisation, a 40 s compile at the first tick."""
+        return cls(R=np.array(R, dtype=float, order="C"), p=np.array(p, dtype=float), xi=np.zeros(6))
 
     def integrate(self, u_r: np.ndarray, dt: float) -> ReferenceState:
         """One period of u_r held constant (the controller's zero-order hold): ξ += u dt, and the pose moves with
@@ -61,8 +63,9 @@ class Goal:
     p: np.ndarray
 
     def __post_init__(self) -> None:
-        """ValueError for a non-finite or absurd goal: R must be a rotation, p finite and within MAX_GOAL_M."""
-        R, p = np.asarray(self.R, dtype=float), np.asarray(self.p, dtype=float)
+        """ValueError for a non-finite or absurd goal: R must be a rotation, p finite and within MAX_GOAL_M. Keeps
+        copies, R in C order (as `ReferenceState.at_rest`)."""
+        R, p = np.array(self.R, dtype=float, order="C"), np.array(self.p, dtype=float)
         if R.shape != (3, 3) or p.shape != (3,):
             raise ValueError(f"goal needs R of shape (3, 3) and p of shape (3,), got {R.shape} and {p.shape}")
         if not (np.isfinite(R).all() and np.isfinite(p).all()):
@@ -71,6 +74,8 @@ class Goal:
             raise ValueError("goal orientation must be a rotation matrix")
         if np.linalg.norm(p) > MAX_GOAL_M:
             raise ValueError(f"goal position must be within {MAX_GOAL_M:g} m of the base, got {np.linalg.norm(p):.4g} m")
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "p", p)
 
     @classmethod
     def from_rpy(cls, rpy: np.ndarray, p: np.ndarray) -> Goal:

@@ -1,7 +1,9 @@
-"""First start: the kernels compile before the first tick, and a cold numba cache is detected."""
+"""First start: the kernels compile before the first tick, a cold numba cache is detected, and nothing a user does
+afterwards compiles again."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -46,3 +48,36 @@ def test_loading_the_cache_up_front_leaves_nothing_for_a_rare_path_to_load() -> 
                             timeout=300)  # fmt: skip
     loaded, before, after, relaxed = map(int, result.stdout.split())
     assert loaded >= len(KERNELS) and after == before and relaxed > 0, result.stderr
+
+
+EVERY_PATH_AFTER_WARM_UP = """
+import json
+from app.studies.experiment import Drag, Push
+from app.studies.runspec import RunSpec, execute
+from app.warmup import warm_up
+from app.world.robots import SCENARIO_NAMES, robot_names
+from controllers import CONTROLLER_NAMES
+from controllers.jit import KERNELS
+warm_up()
+before = [len(d.overloads) for d in KERNELS]
+for robot in robot_names():
+    for scenario in SCENARIO_NAMES:
+        for controller in CONTROLLER_NAMES:
+            for limits in (None, "motors"):
+                execute(RunSpec(controller=controller, scenario=scenario, robot=robot, duration=0.04, payload_kg=1.0,
+                                pushes=(Push(0.005, (30.0, -20.0, 10.0), 0.01),),
+                                drags=(Drag(0.02, (0.0, 0.0, 0.1), ramp=0.01, hold=0.01),), torque_limits=limits,
+                                qp_torque_limits=limits is not None))
+print(json.dumps({d.__name__: len(d.overloads) - n for d, n in zip(KERNELS, before) if len(d.overloads) > n}))
+"""
+
+
+def test_nothing_a_run_or_the_page_does_after_the_warm_up_compiles_again() -> None:
+    """Every robot, scenario and controller, pushed, dragged, loaded and within the motors or not, calls the kernels
+    with the argument types the warm-up compiled: any other (a column-major R from pinocchio's poses made the
+    `reachable` and `overhead` scenarios' first tick compile `_tick` again, 40 s on a fresh install) is a compile
+    at a user's first click. Counted in a fresh process, which holds only what it used."""
+    result = subprocess.run([sys.executable, "-c", EVERY_PATH_AFTER_WARM_UP], capture_output=True, text=True, cwd=ROOT,
+                            timeout=600, check=False)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.splitlines()[-1]) == {}
