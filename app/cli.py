@@ -202,7 +202,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for option, path in (("--summary", args.summary), ("--record", args.record)):
         if path is not None:
             check_writable(path, option)
-    ensure_compiled(quiet=args.quiet)
+    ensure_compiled(quiet=args.quiet, robot=spec.robot)
     if args.compare:
         return _run_compare(spec, args)
     session = spec.session()
@@ -283,7 +283,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     except OSError as err:
         raise fail("--out", f"cannot create {out}: {err.strerror}") from None
     check_writable(out / "table.md", "--out")
-    ensure_compiled(quiet=args.quiet)
+    ensure_compiled(quiet=args.quiet, robot=spec.robot)
     result = run_compare(spec, record=out / "paper.rrd", on_progress=_compare_progress(args.quiet, spec.duration))
     table = paper_table(result.summaries)
     arm = "" if spec.robot == DEFAULT_ROBOT else f" on {spec.robot}"

@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numba
+import numpy as np
 
 _njit = numba.njit(cache=True, error_model="numpy")
 KERNELS: list[numba.core.registry.CPUDispatcher] = []  # every kernel, in import order
@@ -47,13 +48,22 @@ def load_cached() -> int:
     return loaded
 
 
-def cached() -> bool:
-    """Whether every kernel has a fresh entry in numba's on-disk cache (so no call will compile).
+def cached(record: np.dtype | None = None) -> bool:
+    """Whether every kernel has a fresh entry in numba's on-disk cache (so no call will compile); with `record`
+    (an arm's `TermsLayout.dtype`), also whether every kernel that takes a record was compiled for this one: an arm
+    of another joint count passes another record type, which its first tick would compile (~50 s for a 6-joint
+    arm, the page frozen).
 
     Reads numba's cache index (private API, numba 0.60–0.69): if that changes, this answers False, which
     only costs an unneeded "compiling" message.
     """
     try:
-        return all(d._cache._cache_file._load_index() for d in KERNELS)
+        indexes = [d._cache._cache_file._load_index() for d in KERNELS]
     except Exception:  # noqa: BLE001 — numba's internals moved: assume cold
         return False
+    if not all(indexes) or record is None:
+        return all(indexes)
+    wanted = numba.typeof(record)
+    signatures = [[key[0] for key in index] for index in indexes]
+    takes_records = [s for s in signatures if any(isinstance(t, numba.types.DType) for sig in s for t in sig)]
+    return all(any(wanted in sig for sig in s) for s in takes_records)

@@ -47,6 +47,6 @@ fi
 
 if $serve_only; then target="."; else target=".[test]"; fi
 scripts/python -m pip install --quiet --disable-pip-version-check -e "$target"
-echo "setup: compiling the controller kernels (once; ~30 s on a fresh install)"
+echo "setup: compiling the controller kernels (once; ~1.5 min on a fresh install)"
 scripts/python -m app.warmup
 echo "setup: done (passivity-cbf $(scripts/python -c 'import importlib.metadata as m; print(m.version("passivity-cbf"))') in $(scripts/python -c 'import sys; print(sys.prefix)'))"

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from app.warmup import ensure_compiled, warm_up
 from controllers.jit import KERNELS, cached
+from controllers.robot import TermsLayout
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -19,6 +20,16 @@ def test_warm_up_leaves_every_kernel_cached(capsys) -> None:
     warm_up()
     assert len(KERNELS) > 10 and cached()  # a kernel the warm-up missed would make every start look cold
     assert ensure_compiled() is False and capsys.readouterr().err == ""  # warm: silent
+
+
+def test_an_arm_of_another_joint_count_is_cold_until_compiled_for() -> None:
+    """`cached` given an arm's record type: the 7-joint arms' after the warm-up, not one that no arm has (three
+    joints), nor one that only some kernels were compiled for (two: test_telemetry.py's buffer of a two-joint arm), so
+    `ensure_compiled` compiles for a user's 6-joint arm, saying so, before its first tick rather than in it (~50 s
+    with the page frozen)."""
+    warm_up()
+    assert cached(TermsLayout(7).dtype)
+    assert not cached(TermsLayout(3).dtype) and not cached(TermsLayout(2).dtype)
 
 
 def test_an_empty_cache_is_detected_as_cold(tmp_path: Path) -> None:

@@ -374,7 +374,7 @@ def main(args: argparse.Namespace) -> int:
         load_robot(args.robot)
     except RobotError as err:
         raise fail("--robot", str(err)) from None
-    ensure_compiled()  # after the checks: bad input gets its one line, not the compile progress first
+    ensure_compiled(robot=args.robot)  # after the checks: bad input gets its one line, not the compile progress first
     result = run_bench(args.states, args.repeat, args.closed_loop_s, progress=lambda m: print(m, file=sys.stderr),
                        sweep_runs=args.sweep_runs, sweep_run_s=args.sweep_run_s, robot=args.robot)  # fmt: skip
     if args.json is not None:

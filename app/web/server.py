@@ -170,7 +170,7 @@ def serve(args: argparse.Namespace) -> int:
         check_memory_limit(options.rerun_memory)
     except ValueError as err:
         raise fail("--rerun-memory", str(err)) from None
-    ensure_compiled()  # before the servers: a cold numba cache takes ~30 s, and says so
+    ensure_compiled(robot=options.robot)  # before the servers: a cold numba cache takes ~1.5 min, and says so
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     app = App(options)

@@ -21,6 +21,7 @@ from typing import Any, TextIO
 from controllers import CONTROLLER_NAMES, Params
 
 from ...usage import fail
+from ...warmup import ensure_compiled
 from ...world.plant import TORQUE_LIMIT_SETS
 from ...world.robots import DEFAULT_ROBOT, SCENARIO_NAMES, RobotError, load_robot
 from ...world.sim import INTEGRATORS
@@ -243,6 +244,8 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str] | None = None) -> int:
             print("\nsweep: stopping (finished runs are kept; run the same command to resume)", file=sys.stderr)
         stopping = stopping or signum
 
+    for robot in dict.fromkeys(t.spec.robot for t in todo):  # here, once, rather than in every worker at its first run
+        ensure_compiled(quiet=args.quiet, robot=robot)
     backend = make_backend(args, list(dict.fromkeys(t.spec.controller for t in todo))) if todo else None
     log_invocation(store.directory, sys.argv[1:] if argv is None else argv, len(tasks), len(todo),
                    backend.name if backend else None)  # fmt: skip
