@@ -626,8 +626,7 @@ def _unpack(x, duals, packed, layout, u_nom, vdot, rows, active, tau_max, torque
     u_r = x[nv:].copy() if x.shape[0] > nv else u_nom.copy()
     tau = mat_vec(t.M, qdd) + t.nle
     if torque_rows:
-        for i in range(nv):
-            tau[i] = min(max(tau[i], -tau_max[i]), tau_max[i])
+        np.clip(tau, -tau_max, tau_max, tau)
     Vdot = dot(vdot[:nv], qdd) + dot(vdot[nv : nv + 6], u_r) + vdot[nv + 6]
     vdot_row, joints_end, speed_end = rows
     joints = speeds = False
