@@ -355,6 +355,8 @@ def test_a_run_that_raises_is_an_error_row_and_is_not_retried() -> None:
         (["--epsilon", "0.03", "0"], "--epsilon"),
         (["--control-rate", "1e7"], "--control-rate"),
         (["--push", "-5"], "--push"),
+        (["--joint-friction", "-1"], "--joint-friction"),
+        (["--joint-damping", "nan"], "--joint-damping"),
         (["--workers", "0"], "--workers"),
         (["--duration", "0"], "--duration"),
         (["--sim-dt", "-1"], "--sim-dt"),
@@ -407,3 +409,20 @@ def test_a_sweep_over_two_robots_gives_both_the_same_goals_and_disturbances() ->
                                                       "panda", "--goals", "random:1"]))[0].spec.torque_limits == "panda"
     result = cli("sweep", "--out", "x", "--robot", "gen3", "panda", "--torque-limits", "panda", "--goals", "random:1")
     assert result.returncode == 2 and "--torque-limits" in result.stderr and "motors" in result.stderr
+
+
+def test_joint_damping_and_friction_are_axes_that_leave_the_other_cells_disturbances_as_they_were() -> None:
+    """`--joint-damping` and `--joint-friction` set the plant of their runs; at 0 the push and drag directions are
+    those of a sweep without the axes (published sweeps reproduce), at other values fresh ones."""
+    base = ["sweep", "--out", "x", "--goals", "random:2", "--controllers", "proposed", "--push", "30", "--drag", "150",
+            "--seed", "5", "--duration", "1"]  # fmt: skip
+    plain = tasks_from_args(build_parser().parse_args(base))
+    tasks = tasks_from_args(build_parser().parse_args([*base, "--joint-damping", "0", "2", "--joint-friction", "0", "1"]))
+    assert len(tasks) == 4 * len(plain)
+    plants = {(t.spec.joint_damping, t.spec.joint_friction) for t in tasks}
+    assert plants == {(0.0, 0.0), (0.0, 1.0), (2.0, 0.0), (2.0, 1.0)}
+    at_zero = [t for t in tasks if t.spec.joint_damping == 0 and t.spec.joint_friction == 0]
+    assert [t.key for t in at_zero] == [t.key for t in plain]
+    damped = [t for t in tasks if t.spec.joint_damping == 2 and t.spec.joint_friction == 0]
+    assert all(d.spec.pushes[0].force != p.spec.pushes[0].force for d, p in zip(damped, plain))
+    assert damped[0].spec.argv()[-2:] == ["--joint-damping", "2.0"] and damped[0].axes["joint_damping"] == 2.0

@@ -33,7 +33,10 @@ PUSH_AT = 0.25  # fraction of the run's duration at which a sweep's push or drag
 DRAG_OFFSET_M = 0.3  # a sweep's drag moves the spring's target this far (over Drag.ramp, then holds it)
 # axis name -> RunSpec field it sets (the disturbance axes push and drag build their own specs)
 SPEC_FIELDS = {"robot": "robot", "controller": "controller", "epsilon": "epsilon", "control_rate": "control_rate", "w1": "w1", "w2": "w2",
-               "kp_ref": "kp_ref", "kd_ref": "kd_ref", "payload": "payload_kg"}  # fmt: skip
+               "kp_ref": "kp_ref", "kd_ref": "kd_ref", "payload": "payload_kg", "joint_damping": "joint_damping",
+               "joint_friction": "joint_friction"}  # fmt: skip
+# axes added after sweeps were published: at 0 they stay out of the direction's seed, so those sweeps keep theirs
+LATER_AXES = ("joint_damping", "joint_friction")
 
 
 @dataclass(frozen=True)
@@ -134,7 +137,7 @@ def disturbance_direction(seed: int, goal_index: int, axes: dict[str, Any], stre
     """A unit vector uniform on the sphere, fixed by the seed, the goal and the axis values other than the
     controller and the robot (so every controller and every arm gets the same one); `stream` tells the push's from
     the drag's."""
-    cell = {k: v for k, v in axes.items() if k not in ("controller", "robot")}
+    cell = {k: v for k, v in axes.items() if k not in ("controller", "robot") and (k not in LATER_AXES or v != 0)}
     digest = hashlib.sha256(json.dumps(cell, sort_keys=True).encode()).digest()
     direction = np.random.default_rng([seed, goal_index, int.from_bytes(digest[:8], "little"), stream]).normal(size=3)
     return direction / np.linalg.norm(direction)

@@ -30,7 +30,8 @@ from . import report
 from .axes import GoalsError, Task, build_tasks, parse_goals
 from .store import RunStore
 
-AXES = ("robot", "controller", "epsilon", "control_rate", "push", "drag", "payload", "w1", "w2", "kp_ref", "kd_ref")
+AXES = ("robot", "controller", "epsilon", "control_rate", "push", "drag", "payload", "joint_damping", "joint_friction",
+        "w1", "w2", "kp_ref", "kd_ref")
 REPORT = "report.md"
 RRD = "sweep.rrd"
 INVOCATIONS = "invocations.jsonl"
@@ -38,8 +39,8 @@ INVOCATIONS = "invocations.jsonl"
 
 def add_parser(sub: argparse._SubParsersAction, finite) -> None:
     """The `sweep` subcommand's options (`finite`: the CLI's finite-float type)."""
-    p = sub.add_parser("sweep", help="many runs over goals, controllers, ε, rates, weights, pushes, drags and "
-                                     "payloads; resumable")
+    p = sub.add_parser("sweep", help="many runs over goals, controllers, ε, rates, weights, pushes, drags, "
+                                     "payloads and joint damping and friction; resumable")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results directory (resumed if it exists)")
     p.add_argument("--goals", default="random:200", metavar="random:N|grid:N|FILE.csv",
                    help="goal set: N random in the shell, an N×N×N lattice in it, or x y z r p y rows (default random:200)")
@@ -56,6 +57,10 @@ def add_parser(sub: argparse._SubParsersAction, finite) -> None:
                         "a random direction over 0.3 s from a quarter of the duration and held 1 s")  # fmt: skip
     p.add_argument("--payload", nargs="+", type=finite, default=[0.0], metavar="KG",
                    help="point masses at the tool, plant only, kg")
+    p.add_argument("--joint-damping", nargs="+", type=finite, default=[0.0], metavar="D",
+                   help="viscous damping on every joint, plant only, N·m·s/rad (the page's slider: 0–2)")
+    p.add_argument("--joint-friction", nargs="+", type=finite, default=[0.0], metavar="F",
+                   help="dry friction on every joint, plant only, N·m (the page's slider: 0–2)")
     defaults = Params()
     for name, help_ in (("w1", "weights of ‖u_r − u_nom‖²"), ("w2", "weights of the task residual"),
                         ("kp_ref", "reference PD stiffnesses, 1/s²"), ("kd_ref", "reference PD dampings, 1/s")):
@@ -93,7 +98,8 @@ def tasks_from_args(args: argparse.Namespace) -> list[Task]:
         raise fail("--workers", f"must be at least 1, got {args.workers}")
     if args.worst < 0:
         raise fail("--worst", f"must be non-negative, got {args.worst}")
-    for option, values in (("--push", args.push), ("--drag", args.drag), ("--payload", args.payload)):
+    for option, values in (("--push", args.push), ("--drag", args.drag), ("--payload", args.payload),
+                           ("--joint-damping", args.joint_damping), ("--joint-friction", args.joint_friction)):
         if any(not m >= 0 for m in values):
             raise fail(option, f"values must be non-negative, got {values}")
     for robot in args.robot:

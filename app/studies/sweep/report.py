@@ -31,7 +31,8 @@ RECOVERY_S = 0.5  # μ must hold again this soon after a disturbance ends, s
 MAX_JOINT_SPEED = 20.0  # rad/s
 MAX_MARGIN_REL = 1e-2  # max L over the energy in play
 # axes the report splits by when they take several values
-GROUP_AXES = ("robot", "epsilon", "control_rate", "push", "drag", "payload", "w1", "w2", "kp_ref", "kd_ref")
+GROUP_AXES = ("robot", "epsilon", "control_rate", "push", "drag", "payload", "joint_damping", "joint_friction", "w1",
+              "w2", "kp_ref", "kd_ref")
 CHECKS = ("qp_ok", "vdot_ok", "mu_ok", "bounded", "speed_ok", "passive_ok")
 
 
