@@ -72,9 +72,10 @@ def near_limit_scenario() -> Scenario:
 
 
 class MujocoLedger:
-    """S computed independently from MuJoCo's own data after each tick (one plant step a tick): the external
-    torque as MuJoCo applied it (qfrc_applied + xfrc_applied through `mj_jacBodyCom` + the joint-limit rows'
-    efc_Jᵀ efc_force) and J, M from `mj_jacSite` / `mj_fullM`, not pinocchio."""
+    """S computed independently from MuJoCo's own data after each tick (one Euler plant step a tick): the external
+    torque as MuJoCo applied it (qfrc_applied + xfrc_applied through `mj_jacBodyCom` + every constraint row's
+    efc_Jᵀ efc_force, joint limits and dry friction + the damping −D v⁺ of Euler's implicit step) and J, M from
+    `mj_jacSite` / `mj_fullM`, not pinocchio."""
 
     def __init__(self, session: Session) -> None:
         self.session, self.S = session, 0.0
@@ -89,9 +90,9 @@ class MujocoLedger:
         for body in np.flatnonzero(np.abs(d.xfrc_applied).sum(axis=1)):
             mujoco.mj_jacBodyCom(m, d, self.jacp, self.jacr, body)
             tau += self.jacp.T @ d.xfrc_applied[body, :3] + self.jacr.T @ d.xfrc_applied[body, 3:]
-        limit = np.flatnonzero(d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
-        if limit.size:
-            tau += d.efc_J.reshape(d.nefc, m.nv)[limit].T @ d.efc_force[limit]
+        if d.nefc:
+            tau += d.efc_J.reshape(d.nefc, m.nv).T @ d.efc_force[: d.nefc]
+        tau -= m.dof_damping * d.qvel
         mujoco.mj_jacSite(m, d, self.jacp, self.jacr, m.site("tool").id)
         J = np.vstack([self.jacp, self.jacr])[:, dof]
         mujoco.mj_fullM(m, d, self.M)
@@ -101,11 +102,12 @@ class MujocoLedger:
         self.S += m.opt.timestep * float((Jbar_T @ tau[dof]) @ xdot_mid)
 
 
-@pytest.mark.parametrize("friction", [0.0, 0.3])
-def test_supplied_energy_matches_mujocos_own_forces(friction: float) -> None:
-    """A push, a moving mouse spring on the forearm and joint-limit forces; with dry friction on, its
-    constraint rows must not count as supplied."""
-    session = Session(near_limit_scenario(), controller_name="unconstrained", plant=PlantOptions(joint_friction=friction))
+@pytest.mark.parametrize("friction, damping", [(0.0, 0.0), (0.3, 0.0), (0.0, 0.1)])
+def test_supplied_energy_matches_mujocos_own_forces(friction: float, damping: float) -> None:
+    """A push, a moving mouse spring on the forearm and joint-limit forces; with dry friction or joint damping on,
+    their torques count as supplied too (the controller's model has neither)."""
+    plant = PlantOptions(joint_friction=friction, joint_damping=damping)
+    session = Session(near_limit_scenario(), controller_name="unconstrained", plant=plant)
     forearm = session.sim.model.body("forearm_link").id
     grab = lambda target: {"drag": Spring(1, forearm, np.array([0.0, -0.1, 0.0]), np.array(target))}  # noqa: E731
     reference = MujocoLedger(session)

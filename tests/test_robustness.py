@@ -201,6 +201,23 @@ def test_the_overhead_spring_supplies_what_the_ledger_sees() -> None:
     assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"]
 
 
+@pytest.mark.parametrize("scenario, damping, friction", [("reachable", 2.0, 0.0), ("paper", 0.0, 2.0),
+                                                         ("overhead", 2.0, 2.0)])  # fmt: skip
+def test_the_pages_joint_damping_and_friction_keep_every_guarantee(scenario: str, damping: float,
+                                                                    friction: float) -> None:  # fmt: skip
+    """The `Passivity and plant` folder's damping and friction sliders at their ends (2 N·m·s/rad, 2 N·m), on RK4
+    plant steps (headless runs' default), pushed at 30 N. Two root causes (main 7e1b736): RK4 took the damping
+    explicitly and the wrist's damped mode left its stability region, so every run diverged within 20 ms; and the
+    ledger left friction and damping out of S, so the reference walking on while friction held the arm read as
+    energy created (L = 0.19 and 0.26 of the energy in play on `paper` and `overhead`)."""
+    push = Push(1.0, tuple(30.0 * DIRECTIONS[2]), 0.2)
+    s = execute(RunSpec(scenario=scenario, duration=2.5, joint_damping=damping, joint_friction=friction,
+                        pushes=(push,)))  # fmt: skip
+    assert_robust(s)
+    assert s["min_mu_disturbed"] >= 0.9 * s["epsilon"] and s["steps_vdot_positive"] == 0
+    assert s["max_abs_supplied_energy"] > 1.0  # the push, the friction and the damping did supply
+
+
 def test_the_issues_w1_corner_is_bounded() -> None:
     """w₁ = 10³ on `paper` diverged at 0.54 s: with u_r dear the μ and V̇ rows were bought with (nearly free)
     null-space acceleration. Now the correction is priced in the inertia metric and every joint's speed is

@@ -1,6 +1,7 @@
 """The passivity ledger: energy supplied from outside against the storage function V.
 
-With an external joint torque τ_ext (pushes, the mouse spring, joint-limit forces), the storage function
+With an external joint torque τ_ext (pushes, the mouse spring, joint-limit forces, and the plant's joint damping
+and dry friction, which the controller's model lacks), the storage function
 obeys V̇ = V̇_model + x̃̇ᵀ J̄ᵀ τ_ext (DESIGN §5), where V̇_model ≤ 0 for a passive closed loop. The ledger
 integrates the supplied energy and the margin
 
@@ -18,8 +19,11 @@ the control period). For the kinetic part ½x̃̇ᵀΛx̃̇ this is the exact wo
 those of the control tick (the plant moves ~|v| h within it). With RK4 plant steps (`Sim`'s `integrator`)
 τ_ext is the one at the step's start; the four stages map the push and the limit rows at their own states.
 
-Model error (payload, joint damping, dry friction) is deliberately not counted as supplied: its effect
-on V is what the ledger reveals.
+Joint damping and dry friction are joint torques MuJoCo names, so they count as supplied, as the joint-limit
+forces do: the controller is passive toward every torque its model lacks, and its observer and energy account
+treat them so (left out of S, a 2 N·m friction read as 0.19–0.26 of the energy in play created on 4 s runs: the
+reference walking on toward the goal while friction held the arm). A payload changes the plant's own inertia and
+weight, not a torque MuJoCo names, so its work still shows as L > 0.
 """
 
 from __future__ import annotations

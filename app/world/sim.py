@@ -56,9 +56,10 @@ def joint_mapping(model: mujoco.MjModel, joint_names: list[str]) -> JointMapping
 class ExternalStep(NamedTuple):
     """One plant step on which a force outside the controller's model acted (controller joint order).
 
-    `tau` is the external joint torque MuJoCo applied over the step: the push (`xfrc_applied` mapped to
-    the joints), the mouse spring (`qfrc_applied`) and the joint-limit part of `qfrc_constraint`. Dry
-    friction rows are left out: friction is model error (`PlantOptions`), not a supplied force."""
+    `tau` is every joint torque over the step that the controller's model lacks and MuJoCo names: the push
+    (`xfrc_applied` mapped to the joints), the mouse spring (`qfrc_applied`), the constraint rows (`qfrc_constraint`:
+    joint limits and dry friction) and joint damping (−D v⁺, the implicit step's). A payload's weight and inertia
+    change the plant's own terms and are not in it."""
 
     v_before: np.ndarray  # (nv,) joint velocities at the step's start, rad/s
     v_after: np.ndarray  # (nv,) at its end
@@ -85,6 +86,9 @@ class Sim:
             self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         self._warnings = self.data.warning.number  # a live view of every warning's count (one read a tick)
         self.map = joint_mapping(self.model, joint_names)
+        self._mjcf_damping = self.model.dof_damping.copy()
+        self._M = np.zeros((self.model.nv, self.model.nv))  # the step's inertia, for RK4's implicit damping
+        self._damping_force = np.zeros(self.model.nv)  # that damping over the last RK4 step, N·m
         self.plant_config = PlantConfigurator(self.model, self.map.dof, self.map.actuator, tool_site)
         self._limits = self.plant_config.torque_limits  # N·m, controller joint order
         self.moves = 0  # counts `reset` and `step` calls: a (q, v) read at one count holds until the next
@@ -113,9 +117,17 @@ class Sim:
 
     def set_plant(self, options: PlantOptions) -> None:
         """Apply plant options to the model (call between steps, best with a `reset`)."""
+        self.model.dof_damping[:] = self._mjcf_damping
         self.plant_config.apply(options, self.data)
         self._limited = options.torque_limits is not None
-        self._friction = options.joint_friction > 0.0
+        self._friction = bool(self.model.dof_frictionloss.any())
+        # Joint damping D (every dof), or None. RK4 takes damping explicitly, and a light wrist's mode (d λmax(M⁻¹),
+        # λmax up to 3.5e3 1/(kg·m²) on the Gen3) leaves its stability region (|h λ| < 2.79) from d ≈ 0.8 N·m·s/rad
+        # at 1 ms: every run diverged within 20 ms at the page's 2 N·m·s/rad. So RK4 steps leave damping out of the
+        # model and hold the force of MuJoCo's implicit Euler step over each (`_implicit_damping`).
+        self._damping = self.model.dof_damping.copy() if self.model.dof_damping.any() else None
+        if self._rk4 and self._damping is not None:
+            self.model.dof_damping[:] = 0.0
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
         """Set the arm to (q, v) at t = 0 with no torque, no push and no drag."""
@@ -173,7 +185,8 @@ class Sim:
         """Advance n plant steps with the current torque, push and drag; True if a joint range was enforced.
 
         The arm's geoms do not collide, so MuJoCo's constraint rows are joint limits and, with
-        `joint_friction`, dry-friction rows. Steps with an external force are listed in `external`. The
+        `joint_friction`, dry-friction rows. Steps with a torque outside the controller's model are listed in
+        `external` (every step with joint damping or friction on). The
         spring is computed at each step's own state (between `mj_step1` and `mj_step2`, which together are
         `mj_step` for the Euler integrator; `_rk4_step` for Runge-Kutta)."""
         m, d = self.model, self.data
@@ -198,6 +211,9 @@ class Sim:
                     mujoco.mj_step(m, d)
                 limit_rows, tau_ext = self._step_forces()
             limited = limited or limit_rows
+            if self._damping is not None:  # the step's damping force, −D v⁺ (Euler: v⁺ its end velocity)
+                damping = (self._damping_force if self._rk4 else -self._damping * d.qvel)[self.map.dof]
+                tau_ext = damping if tau_ext is None else tau_ext + damping
             if tau_ext is not None:
                 self.external.append(ExternalStep(v_before, d.qvel[self.map.dof], tau_ext))
         return limited
@@ -214,21 +230,39 @@ class Sim:
         mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
         mujoco.mj_checkAcc(m, d)
         forces = self._step_forces()
+        if self._damping is None:
+            mujoco.mj_RungeKutta(m, d, 4)
+            return forces
+        self._damping_force = damping = self._implicit_damping()
+        d.qfrc_applied += damping
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)  # the first stage with it
         mujoco.mj_RungeKutta(m, d, 4)
+        d.qfrc_applied -= damping
         return forces
+
+    def _implicit_damping(self) -> np.ndarray:
+        """−D v⁺, the damping force of MuJoCo's implicit Euler step from the step's start, (M + hD)(v⁺ − v) =
+        h (M q̈ − D v) with q̈ the undamped acceleration in `data`. Held over an RK4 step, it relaxes the damped modes
+        as that step does (v⁺ = v + h (f − D v)/(m + hD) for a mode of inertia m: stable at any h, settling at f/D),
+        while the rest of the dynamics keeps RK4's order."""
+        m, d, h, D = self.model, self.data, self.timestep, self._damping
+        mujoco.mj_fullM(m, d, self._M)
+        dv = np.linalg.solve(self._M + h * np.diag(D), h * (self._M @ d.qacc - D * d.qvel))
+        return -D * (d.qvel + dv)
 
     def _step_forces(self) -> tuple[bool, np.ndarray | None]:
         """With `data`'s constraint rows and kinematics those of the step's start: whether joint-limit rows act, and
         the step's external torque (None where nothing outside the model acts)."""
-        limit_rows = self.data.nefc > 0 and (not self._friction or self._has_limit_rows())
-        external = self._pushing or self._drag is not None or limit_rows
-        return limit_rows, self._external_torque(limit_rows) if external else None
+        constrained = self.data.nefc > 0
+        limit_rows = constrained and (not self._friction or self._has_limit_rows())
+        external = self._pushing or self._drag is not None or constrained
+        return limit_rows, self._external_torque(constrained) if external else None
 
     def _has_limit_rows(self) -> bool:
         return bool((self.data.efc_type[: self.data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT).any())
 
-    def _external_torque(self, limit_rows: bool) -> np.ndarray:
-        """The external joint torque of the step just taken (MuJoCo dof order → controller order).
+    def _external_torque(self, constrained: bool) -> np.ndarray:
+        """The external joint torque of the step just taken but its damping (MuJoCo dof order → controller order).
 
         Called where the kinematics in `data` are those of the step's start (after `mj_step` for Euler, before the
         stages for Runge-Kutta), where MuJoCo mapped `xfrc_applied` to the joints, so the same mapping is
@@ -241,11 +275,8 @@ class Sim:
             body = self._tool_body
             wrench = d.xfrc_applied[body]
             mujoco.mj_applyFT(m, d, wrench[:3].copy(), wrench[3:].copy(), d.xipos[body].copy(), body, tau)
-        if limit_rows:
+        if constrained:
             tau += d.qfrc_constraint
-            if self._friction:  # a dry-friction row acts on one dof with Jacobian +1 there
-                rows = np.flatnonzero(d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF)
-                np.subtract.at(tau, d.efc_id[rows], d.efc_force[rows])
         return tau[self.map.dof]
 
     def instability(self) -> str | None:
