@@ -19,6 +19,8 @@ import pinocchio as pin
 import pytest
 
 from app.studies import experiment
+from app.studies.experiment import Push
+from app.studies.runspec import RunSpec, execute
 from app.world.drag import Spring
 from app.world.plant import PlantOptions
 from app.world.robots import Scenario, get_scenario
@@ -169,3 +171,17 @@ def test_a_joint_range_held_against_an_unreachable_goal_creates_no_energy() -> N
     assert not summary["diverged"] and session.ledger.supplied == 0.0
     assert sum(passive) > 1000  # the rows bind: the case is the cycle, not a goal that lets them go
     assert summary["max_passivity_margin"] <= 1e-5
+
+
+def test_with_damping_and_friction_on_rk4_steps_the_friction_rows_answer_the_damping_force() -> None:
+    """RK4 steps hold the implicit damping force (app/world/sim.py); the friction rows' force the ledger counts must
+    be that of the solve with it. Read from the solve without it (b7fc3be), this pushed run at 2 N·m·s/rad and
+    2 N·m (sweep seed 8989) created 0.41 J in 3 s, 0.033 of the energy in play (0.13 over these 1.2 s), 6 mJ a tick
+    while the push lasted; the
+    same at RK4 steps of 0.1 ms, so no step error: the friction's answer to the damping went uncounted."""
+    spec = RunSpec(goal_position=(-0.748, 0.812, 0.822), goal_rpy=(np.pi, 0.0, 2.029), duration=1.2,
+                   pushes=(Push(0.75, (-14.96, 23.88, -10.28), 0.2),), joint_damping=2.0, joint_friction=2.0)  # fmt: skip
+    s = execute(spec)
+    assert spec.integrator == "rk4" and not s["diverged"]
+    assert s["max_abs_supplied_energy"] > 0.5
+    assert s["max_passivity_margin_rel"] <= 1e-4

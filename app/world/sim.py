@@ -222,22 +222,25 @@ class Sim:
         """One Runge-Kutta plant step, as `mj_step` takes it (`mj_step1`, the acceleration stage, `mj_checkAcc`,
         `mj_RungeKutta`), with the spring applied and the external torque read at the step's start, before the
         stages move `data` on; returns (joint-limit rows acted, the external torque or None). The stages see the
-        same applied forces; the limit rows' force is the start's (the stages' own are not kept)."""
+        same applied forces; the constraint rows' force is the start's (the stages' own are not kept), with joint
+        damping the solve's with the damping's force among the applied ones (`step` adds that force to the torque)."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)
         if self._drag is not None:
             self.drag_reading = self._drag.apply(m, d)
         mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
         mujoco.mj_checkAcc(m, d)
-        forces = self._step_forces()
         if self._damping is None:
+            forces = self._step_forces()
             mujoco.mj_RungeKutta(m, d, 4)
             return forces
-        self._damping_force = damping = self._implicit_damping()
-        d.qfrc_applied += damping
-        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)  # the first stage with it
+        spring = d.qfrc_applied.copy()
+        self._damping_force = self._implicit_damping()
+        d.qfrc_applied += self._damping_force
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)  # the first stage, and the constraint rows, with it
+        forces = self._step_forces(spring)
         mujoco.mj_RungeKutta(m, d, 4)
-        d.qfrc_applied -= damping
+        d.qfrc_applied[:] = spring
         return forces
 
     def _implicit_damping(self) -> np.ndarray:
@@ -250,18 +253,19 @@ class Sim:
         dv = np.linalg.solve(self._M + h * np.diag(D), h * (self._M @ d.qacc - D * d.qvel))
         return -D * (d.qvel + dv)
 
-    def _step_forces(self) -> tuple[bool, np.ndarray | None]:
+    def _step_forces(self, spring: np.ndarray | None = None) -> tuple[bool, np.ndarray | None]:
         """With `data`'s constraint rows and kinematics those of the step's start: whether joint-limit rows act, and
-        the step's external torque (None where nothing outside the model acts)."""
+        the step's external torque but its damping (None where nothing outside the model acts); `spring` is the
+        spring's share of `qfrc_applied` when that holds more (RK4's damping force)."""
         constrained = self.data.nefc > 0
         limit_rows = constrained and (not self._friction or self._has_limit_rows())
         external = self._pushing or self._drag is not None or constrained
-        return limit_rows, self._external_torque(constrained) if external else None
+        return limit_rows, self._external_torque(constrained, spring) if external else None
 
     def _has_limit_rows(self) -> bool:
         return bool((self.data.efc_type[: self.data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT).any())
 
-    def _external_torque(self, constrained: bool) -> np.ndarray:
+    def _external_torque(self, constrained: bool, spring: np.ndarray | None) -> np.ndarray:
         """The external joint torque of the step just taken but its damping (MuJoCo dof order → controller order).
 
         Called where the kinematics in `data` are those of the step's start (after `mj_step` for Euler, before the
@@ -270,7 +274,7 @@ class Sim:
         m, d = self.model, self.data
         tau = np.zeros(m.nv)
         if self._drag is not None:
-            tau += d.qfrc_applied
+            tau += d.qfrc_applied if spring is None else spring
         if self._pushing:
             body = self._tool_body
             wrench = d.xfrc_applied[body]
