@@ -177,8 +177,8 @@ def test_with_damping_and_friction_on_rk4_steps_the_friction_rows_answer_the_dam
     """RK4 steps hold the implicit damping force (app/world/sim.py); the friction rows' force the ledger counts must
     be that of the solve with it. Read from the solve without it (b7fc3be), this pushed run at 2 N·m·s/rad and
     2 N·m (sweep seed 8989) created 0.41 J in 3 s, 0.033 of the energy in play (0.13 over these 1.2 s), 6 mJ a tick
-    while the push lasted; the
-    same at RK4 steps of 0.1 ms, so no step error: the friction's answer to the damping went uncounted."""
+    while the push lasted, the same at RK4 steps of 0.1 ms: no step error, the friction's answer to the damping went
+    uncounted."""
     spec = RunSpec(goal_position=(-0.748, 0.812, 0.822), goal_rpy=(np.pi, 0.0, 2.029), duration=1.2,
                    pushes=(Push(0.75, (-14.96, 23.88, -10.28), 0.2),), joint_damping=2.0, joint_friction=2.0)  # fmt: skip
     s = execute(spec)
