@@ -21,7 +21,7 @@ from tests.webapp_helpers import free_port, rrd_contents, rrd_times, start_app, 
 
 from app.web.live_telemetry import port_in_use
 from app.web.robot_view import matrix_from_quat, singularity_tint
-from app.web.ui import MAX_GOAL_DISTANCE_M, clamp_goal
+from app.web.ui import MAX_GOAL_DISTANCE_M, MAX_PUSH_N, clamp_goal
 from tests.gen3 import SCENARIOS
 
 PLOTS = ("/plots/V", "/plots/Vdot", "/plots/mu", "/plots/epsilon")
@@ -405,6 +405,37 @@ def test_the_robot_chooser_switches_every_arm_at_the_next_reset(app) -> None:
     assert app.loop.plant.torque_limits == "panda"
     wait_until(lambda: app.loop.latest is not None and app.loop.latest.t > 0.5, what="the Panda to run")
     assert app.loop.latest.q.shape == (7,) and app.loop.latest.command.controller == "proposed"
+
+
+def test_the_push_slider_stops_where_the_arms_motors_were_shown_to_hold(app) -> None:
+    """With the Gen3's motor limits applied (at the next reset) the `Push force (N)` slider ends at the Gen3's
+    `max_push_within_motors_n` and a push is capped there; without them, and on the Panda, whose motors hold the
+    page's 60 N, it ends at 60 N again."""
+    panel = app.panel
+    gen3 = app.loop.session.description
+    cap = gen3.max_push_within_motors_n
+    assert 0 < cap < MAX_PUSH_N and panel.push_force.max == MAX_PUSH_N
+    panel.push_force.value = MAX_PUSH_N
+    panel.interaction.limits.value = True  # asked for: the running plant keeps its unlimited motors until the reset
+    panel.refresh_status(app.loop.latest)
+    assert panel.push_force.max == MAX_PUSH_N and panel.push_force.value == MAX_PUSH_N
+    app.loop.reset()
+    wait_until(lambda: app.loop.session.sim.plant.torque_limits is not None, what="the limits at the reset")
+    panel.refresh_status(app.loop.latest)
+    assert panel.push_force.max == cap and panel.push_force.value == cap
+    assert f"at most {cap:g} N while the Kinova Gen3's motor torque limits are on" in panel.push_force.hint
+    panel.push_force.value = MAX_PUSH_N  # a client past the end: clamped with a notice
+    assert panel.push_force.value == cap and f"outside [0, {cap:g}]" in notices(app)[-1]
+    panel.push_direction.value = "+z"
+    panel.push_button.value = True
+    assert notices(app)[-1].startswith(f"push [0.0, 0.0, {cap:.1f}] N")
+    panel.robot_choice.value = "panda"
+    wait_until(lambda: app.loop.next_robot == "panda", what="the Panda chosen")
+    app.loop.reset()
+    wait_until(lambda: app.loop.robot == "panda" and app.loop.session.sim.plant.torque_limits is not None,
+               what="the Panda with its motor limits")  # fmt: skip
+    panel.refresh_status(app.loop.latest)
+    assert panel.push_force.max == MAX_PUSH_N and "at most 60 N" in panel.push_force.hint
 
 
 def test_the_plant_and_epsilon_hints_carry_the_arms_own_figures(app) -> None:

@@ -46,7 +46,8 @@ PUSH_DURATION_S = 0.2
 NOTICE_CHARS = 48  # the status shows the latest notice on one line; the Notices folder has them in full
 
 # The largest 0.2 s push of the robustness study: 200 of 200 random goals kept every guarantee under 60 N pushes in
-# random directions (docs/guarantees.md, "Pushes, drags and payloads").
+# random directions (docs/guarantees.md, "Pushes, drags and payloads"). With the motors' torque limits on, the arm's
+# own figure (robot.toml's `max_push_within_motors_n`) caps it further.
 MAX_PUSH_N = 60.0
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +96,19 @@ def epsilon_hint(session: Session) -> str:
     return (f"manipulability bound: the CBF keeps μ ≥ ε (the {robot.title}'s largest μ is ≈ {robot.largest_mu:.2g}: "
             f"near it the safe set shrinks to a few postures; q₀'s μ is {mu0:.3f}, so above that the arm first climbs "
             "into the safe set)")
+
+
+def push_limit(session: Session) -> tuple[float, str]:
+    """The `Push force (N)` slider's end on the plant `session` runs, and its hint: `MAX_PUSH_N`, or less where the
+    motors' torque limits are on and the arm's studies showed a smaller push safe within them."""
+    robot = session.description
+    hint = "the Push button's force on the tool"
+    if session.sim.plant.torque_limits is None or robot.max_push_within_motors_n >= MAX_PUSH_N:
+        return MAX_PUSH_N, f"{hint}; at most {MAX_PUSH_N:g} N, the largest push the robustness study holds"
+    limit = robot.max_push_within_motors_n
+    return limit, (f"{hint}; at most {limit:g} N while the {robot.title}'s motor torque limits are on: beyond, its "
+                   "motors cannot absorb a push in every direction and some runs pass 20 rad/s (docs/guarantees.md, "
+                   "with the Gen3's motor limits)")
 
 
 def clamp_goal(position: np.ndarray, wxyz: np.ndarray,
@@ -265,8 +279,11 @@ class ControlPanel:
             self.resume_button.on_click(lambda _e: self._on_pause(False))
             self.push_direction = gui.add_dropdown("Push direction", tuple(PUSH_DIRECTIONS), initial_value="random")
             self.push_direction.on_update(lambda _e: self._check_option(self.push_direction, "random"))
-            self.push_force = gui.add_slider("Push force (N)", min=0.0, max=MAX_PUSH_N, step=1.0, initial_value=30.0)
-            self.push_force.on_update(lambda _e: self._clamp_slider(self.push_force, 0.0, MAX_PUSH_N, 30.0))
+            limit, hint = push_limit(self.loop.session)
+            self.push_force = gui.add_slider("Push force (N)", min=0.0, max=limit, step=1.0,
+                                             initial_value=min(30.0, limit), hint=hint)  # fmt: skip
+            self.push_force.on_update(lambda _e: self._clamp_slider(self.push_force, 0.0, self.push_force.max,
+                                                                           min(30.0, self.push_force.max)))
             self.push_button = gui.add_button("Push", hint=f"a force on the tool for {PUSH_DURATION_S} s")
             self.push_button.on_click(lambda _e: self._on_push())
         self.interaction = InteractionPanel(self.server, self.loop, self.robot)  # ledger, mouse spring, plant
@@ -406,7 +423,8 @@ class ControlPanel:
         if direction is None:
             direction = self._rng.normal(size=3)
         direction = np.asarray(direction, dtype=float)
-        self.loop.push(float(self.push_force.value) * direction / np.linalg.norm(direction), PUSH_DURATION_S)
+        force = min(float(self.push_force.value), push_limit(self.loop.session)[0])  # the plant may have just changed
+        self.loop.push(force * direction / np.linalg.norm(direction), PUSH_DURATION_S)
 
     def _on_start_recording(self) -> None:
         if self.telemetry.start_recording(self.recordings_dir) is not None:
@@ -495,8 +513,18 @@ class ControlPanel:
         self._history.append((self.loop.clock, tick.command.mu, tick.command.V, tick.command.Vdot))
         self.interaction.render(tick)
 
+    def follow_push_limit(self) -> None:
+        """Render thread: the push slider's end and hint follow the plant the arm runs (`push_limit`), which a reset
+        or a robot switch changes; a force above the new end comes down to it."""
+        limit, hint = push_limit(self.loop.session)
+        if self.push_force.max != limit:
+            self.push_force.max, self.push_force.hint = limit, hint
+            if float(self.push_force.value) > limit:
+                self.push_force.value = limit
+
     def refresh_status(self, tick: Tick | None) -> None:
         """Status text, notices and the in-page plot."""
+        self.follow_push_limit()
         epsilon = self.loop.params.epsilon
         notices = list(self.loop.notices)
         notice = notices[-1] if notices else None

@@ -2,8 +2,8 @@
 
 The MJCF is the one model MuJoCo and pinocchio both load: links, inertias, joint ranges (every joint with a
 finite range gets barrier rows) and the motors' torque limits (each `<motor>`'s `forcerange`). `robot.toml`
-adds the tool site, q₀, the recovery posture, the scenarios' goals and two figures for the page (the rated
-payload and the largest μ). See `assets/gen3/robot.toml` for the fields.
+adds the tool site, q₀, the recovery posture, the scenarios' goals and three figures for the page (the rated
+payload, the largest μ and the largest push shown safe within the motors' torque limits). See `assets/gen3/robot.toml` for the fields.
 
 `load_robot("gen3")` reads `assets/gen3/`; `load_robot("path/to/folder")` (or the path of an MJCF file with
 `robot.toml` beside it) reads a user's own arm. What the code cannot handle is refused with one line saying
@@ -60,6 +60,7 @@ class Robot:
     recovery_posture: np.ndarray
     max_payload_kg: float
     largest_mu: float
+    max_push_within_motors_n: float  # the page's push cap while the motors' limits are on (inf: the page's own cap)
     scenarios: dict[str, Scenario]
 
 
@@ -105,7 +106,9 @@ def load_robot(name: str = DEFAULT_ROBOT) -> Robot:
     return Robot(name=name, title=str(data.get("title", name)), mjcf=mjcf, scene=scene, tool_site=tool_site,
                  joint_names=joint_names, q0=q0, recovery_posture=recovery,
                  max_payload_kg=_positive(data, "max_payload_kg", 4.0, where),
-                 largest_mu=_positive(data, "largest_mu", math.inf, where), scenarios=scenarios)  # fmt: skip
+                 largest_mu=_positive(data, "largest_mu", math.inf, where),
+                 max_push_within_motors_n=_positive(data, "max_push_within_motors_n", math.inf, where),
+                 scenarios=scenarios)  # fmt: skip
 
 
 def get_scenario(name: str, robot: str = DEFAULT_ROBOT) -> Scenario:
