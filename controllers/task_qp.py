@@ -61,11 +61,26 @@ observer's estimate of the external torque, demands capped at what the motors de
     passivity (proposed only)      V̇(q̈, u_r) ≤ 0 in the model, divided by ‖x̃̇‖ and dropped below a tiny ‖x̃̇‖
     reference speeds (proposed)    v_r·u_lin ≤ ½ γ (s_v² − |v_r|²), ω_r·u_ang ≤ ½ γ (s_ω² − |ω_r|²) (reference.py)
     the hold (proposed, as cuts)   V̇ at the period's mean relative velocity ≤ 0 (`hold_value`), after the solve
+    the period's share (proposed)  u_r toward u* where the period would create energy (`period_share`), last
 
 The hold. V̇ ≤ 0 at the sample leaves V free to rise over the period the decision is held, by ½ dt² x̃̈ᵀ(Λx̃̈ + f)
 to second order. Where a barrier row and the V̇ row bound together at small x̃̇ (a joint at its range against an
 unreachable goal), the decision reversed x̃̇ every period (x̃̈ ≈ −2x̃̇/dt, mostly Λ-orthogonal to x̃̇, which the V̇
 row cannot see) and V rose 1.2e-4 J in 3 s with V̇ = 0 at every sample. The hold row's cuts bring that to 6e-6 J.
+
+The period's share. V − S changes over a held period at V̇_model = x̃̇ᵀw, w = Λx̃̈ + f, while x̃̇ moves at the
+plant's acceleration, the model's plus â = J M⁻¹τ̂: the period creates dt g, g = (x̃̇ + ½ dt (x̃̈ + â))ᵀ w. The hold's
+cuts take the model's acceleration and, being tangents, gain slowly where g is large; the two-stage fallback has
+none. Under a push or a drag beyond the motors the V̇ row met the reference's speed rows far away (the reference
+outside its limits, the rows nearly opposed) or had to follow a commanded acceleration the push cancelled, and
+u_r jumped by 10³–10⁵ m/s² or rad/s² for one tick: V rose by up to 63 J that no port supplied, with V̇ ≤ 0 at every
+sample (docs/guarantees.md, a reference jump's period). Last in every step where an external torque is estimated
+(beyond the residual's floor) or the rows conflict, and where g > 0, u_r moves toward u* = J q̈ + J̇ v + Λ⁻¹f, where
+w = 0, by the share s that makes g zero: along the segment w = (1 − s) w(u_r), so g(s) = (1 − s)(g − s b) with
+b = ½ dt dᵀΛd, s = min(1, g / b), in closed form (`period_share`). q̈ and τ stay as decided, V̇ becomes (1 − s) V̇
+and keeps its sign, and the reference may leave its speed limits for that tick: where the two meet only far away,
+the period's energy comes first. Elsewhere the plant's acceleration is the model's and the hold's cuts answer;
+applied there too, the share moved most runs a little and lost 4 of 200 within-motor 60 N pushes (docs/guarantees.md).
 
 The reference's speed limits as rows. The standard QP's reference runs on u_nom, which is projected onto them;
 the proposed QP's u_r is free, and where rows bind it follows the arm (the objective's first block is cheapest
@@ -116,7 +131,7 @@ import numpy as np
 from .barrier import degenerate as degenerate_barrier
 from .barrier import joint_range_barrier, joint_speed_barrier, manipulability_barrier, torque_box
 from .base import Command, Controller, Decision, forward_dynamics, inverse_dynamics, unsolved
-from .energy_account import EnergyAccount, settle
+from .energy_account import RESIDUAL_FLOOR, EnergyAccount, settle
 from .jit import kernel
 from .linalg import a_bt, cholesky, dot, forward_solve, mat_mat, mat_vec, spd_inverse
 from .observer import MomentumObserver, filter_gain, observe
@@ -281,7 +296,8 @@ class TaskQP(Controller):
         relaxed = capped
         qp = self.solver.solve_least_squares(qp_data)
         far = qp.solved and not self.torque_rows and priced_out(qp.duals, penalties)  # rows that meet far away
-        if qp.status in ("primal_infeasible", "max_iter_reached") or far:
+        conflicted = qp.status in ("primal_infeasible", "max_iter_reached") or far
+        if conflicted:
             # The rows conflict (the motors' box cannot meet them all): the least costly violation, by priority
             # (PENALTY_*), feasible whenever the torque box is (always: it bounds q̈ alone); with a reference
             # input, the arm's part first (`_conflicted`).
@@ -295,6 +311,11 @@ class TaskQP(Controller):
         passive_hold = False
         if self.reference_input and not relaxed:
             qp, passive_hold = self._held(qp, qp_data, terms, vdot, hold)
+        if self.reference_input:
+            x = qp.x.copy()
+            if period_share(terms.packed, terms.layout.dtype, reference.xi, hold, vdot, tau_ext, self.control_period,
+                            conflicted, x):  # fmt: skip
+                qp, passive_hold = qp._replace(x=x), True
         qdd, u_r, tau, Vdot, tau_finite, cbf_active, passivity_active, joints_active, speed_active = _unpack(
             qp.x, qp.duals, terms.packed, terms.layout.dtype, u_nom, vdot, rows, ACTIVE_MULTIPLIER,
             self.actuator_limits, self.torque_rows
@@ -511,6 +532,7 @@ def _decide(packed, layout, ref_R, ref_p, ref_xi, u_nom, gains, lower, upper, dt
             if not ok:
                 return False, V, 0.0, False, False, False, False, False, capped, m
             G, h, violated, duals, binds = G_cut, h_cut, violated_cut, all_duals[:m], binds or all_duals[k] > active
+        binds = period_share(packed, layout, ref_xi, hold, vdot, tau_ext, dt, False, x) or binds
     qdd, u_r, tau, Vdot, tau_finite, cbf, passive, joints, speeds = _unpack(x, duals, packed, layout, u_nom, vdot,
                                                                             rows, active, tau_max, torque_rows)  # fmt: skip
     passive = passive or binds
@@ -582,6 +604,42 @@ def hold_value(packed, layout, f, vdot, dt, x):  # noqa: ANN001, ANN201
     grad[:nv] += mat_vec(t.J.T, w)
     grad[nv:] -= w
     return g, grad
+
+
+@kernel
+def period_share(packed, layout, ref_xi, f, vdot, tau_ext, dt, conflicted, x):  # noqa: ANN001, ANN201
+    """The period's share ("The period's share" above): where the held period would create energy, u_r (x[nv:], in
+    place) moved toward u* = J q̈ + J̇ v + Λ⁻¹ f by the share that makes it zero; True if it moved. Acts where an
+    external torque is estimated beyond the residual's floor (energy_account.py) or the rows `conflicted`; elsewhere
+    the plant's acceleration is the model's, whose period the hold's cuts answer.
+
+    V − S changes over the period by ∫ x̃̇ᵀ w dt, w = Λ x̃̈ + f (V̇'s gradient, held), with x̃̇ moving at the plant's
+    acceleration x̃̈ + â, â = J M⁻¹ τ̂ (τ̂ beyond the floor): g = (x̃̇ + ½ dt (x̃̈ + â))ᵀ w. Along u(s) = u_r + s d,
+    d = u* − u_r, w = (1 − s) Λ d, so g(s) = (1 − s)(g − s b), b = ½ dt dᵀΛd: zero at s = g / b (or 1); V̇ becomes
+    (1 − s) V̇(u_r), its sign kept."""
+    size = np.sqrt(dot(tau_ext, tau_ext))
+    if not (conflicted or size > RESIDUAL_FLOOR):
+        return False
+    t = packed.view(layout)[0]
+    nv = t.v.shape[0]
+    xdd = mat_vec(t.J, x[:nv]) + t.Jdot_v
+    d = xdd + mat_vec(t.Lambda_inv, f) - x[nv:]
+    w = mat_vec(t.Lambda, d)
+    a = np.zeros(6)
+    if size > RESIDUAL_FLOOR:
+        a = mat_vec(t.J, mat_vec(t.Minv, (1.0 - RESIDUAL_FLOOR / size) * tau_ext))
+    g = dot(t.xi - ref_xi + 0.5 * dt * (xdd - x[nv:] + a), w)
+    b = 0.5 * dt * dot(d, w)
+    if not (g > HOLD_TOL and b > 0.0):
+        return False
+    n = x.shape[0]
+    before = dot(vdot[:n], x) + vdot[n]
+    x[nv:] += min(1.0, g / b) * d
+    a_u = vdot[nv:n]  # V̇ is exactly (1 − s) V̇(u_r) but for round-off in Λ Λ⁻¹ (large near a singular posture):
+    excess = dot(vdot[:n], x) + vdot[n] - max(before, 0.0)  # taken out along V̇'s gradient in u_r
+    if excess > 0.0 and dot(a_u, a_u) > 0.0:
+        x[nv:] -= (excess / dot(a_u, a_u)) * a_u
+    return True
 
 
 @kernel

@@ -261,32 +261,38 @@ def test_where_the_rows_conflict_the_arm_moves_as_the_standard_qp_moves_it_and_u
     """Root cause: where the motors cannot meet every row, one soft solve over (q̈, u_r) priced the rows in a
     metric shaped by u_r's block, and gave up other joints' speed rows than the standard QP. On every tick of the
     push whose problem has no exact solution, `proposed` now decides q̈ as `standard_qp` would at the same state,
-    and its u_r keeps the model's V̇ ≤ 0 at that q̈ within the reference's speed limits."""
+    and its u_r keeps the model's V̇ ≤ 0 at that q̈: within the reference's speed limits as the second stage
+    decides it, then moved toward u* where the period would create energy (`period_share`), which keeps V̇'s sign."""
     session = BEYOND_THE_WRIST.session()
     proposed, standard = session.controller("proposed"), session.controller("standard_qp")
-    conflicted = 0
+    conflicted = shared = 0
 
     def check(tick) -> None:
-        nonlocal conflicted
+        nonlocal conflicted, shared
         if not 0.75 <= tick.t <= 0.95:
             return
         u_nom = reference_input(tick.reference, tick.goal, tick.params)
-        w = proposed.problem(tick.terms, tick.reference, u_nom, tick.params, tick.tau_ext_estimate)[0]
+        tau_ext = tick.tau_ext_estimate
+        w, _, _, vdot, _, rows, *_ = proposed.problem(tick.terms, tick.reference, u_nom, tick.params, tau_ext)
         if proposed.solver.solve_least_squares(w).status != "primal_infeasible":
             return
         conflicted += 1
-        mine = proposed.step(tick.terms, tick.reference, u_nom, tick.params, tick.tau_ext_estimate)
-        theirs = standard.step(tick.terms, tick.reference, u_nom, tick.params, tick.tau_ext_estimate)
+        mine = proposed.step(tick.terms, tick.reference, u_nom, tick.params, tau_ext)
+        theirs = standard.step(tick.terms, tick.reference, u_nom, tick.params, tau_ext)
         assert mine.relaxed and not mine.fallback
         np.testing.assert_allclose(mine.qdd, theirs.qdd, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(theirs.qdd).max()))
         assert mine.Vdot <= 1e-9 * (1.0 + abs(tick.command.V))
+        staged = proposed._conflicted(tick.terms, tick.reference, u_nom, tick.params, tau_ext, vdot, rows,
+                                      w.h.shape[0]).x[7:]  # fmt: skip
         speed, rate = np.linalg.norm(tick.reference.xi[:3]), np.linalg.norm(tick.reference.xi[3:])
         gain, params = tick.params.ref_speed_gain, tick.params
-        assert tick.reference.xi[:3] @ mine.u_r[:3] <= 0.5 * gain * (params.ref_max_speed**2 - speed**2) + 1e-9
-        assert tick.reference.xi[3:] @ mine.u_r[3:] <= 0.5 * gain * (params.ref_max_rate**2 - rate**2) + 1e-9
+        assert tick.reference.xi[:3] @ staged[:3] <= 0.5 * gain * (params.ref_max_speed**2 - speed**2) + 1e-9
+        assert tick.reference.xi[3:] @ staged[3:] <= 0.5 * gain * (params.ref_max_rate**2 - rate**2) + 1e-9
+        shared += not np.array_equal(staged, mine.u_r)
 
     execute(BEYOND_THE_WRIST, session=session, on_tick=check)
     assert conflicted >= 20  # the push keeps the rows in conflict for tens of ticks
+    assert 0 < shared < conflicted
 
 
 def test_a_push_beyond_the_wrist_motors_is_survived_where_the_standard_qp_survives_it() -> None:
@@ -295,6 +301,42 @@ def test_a_push_beyond_the_wrist_motors_is_survived_where_the_standard_qp_surviv
     s = execute(BEYOND_THE_WRIST)
     assert_robust(s)
     assert s["relaxed_steps"] > 0 and s["steps_vdot_positive"] == 0 and s["saturated_steps"] == 0
+
+
+# Within the motors, runs where the period after a reference jump created energy (main 5c1c5ad: L up to 2.9× the energy
+# in play in one tick, with V̇ ≤ 0 at every sample): a 60 N push with the page's damping and friction at their ends
+# (sweep seed 8989), a 150 N drag alone (seed 3434), a 60 N push during a 150 N drag on the Panda (seed 3535).
+PERIOD_CASES = {
+    "push": RunSpec(scenario="reachable", duration=0.85, torque_limits="gen3", qp_torque_limits=True,
+                    joint_damping=2.0, joint_friction=2.0,
+                    goal_position=(-0.7057437341618731, 0.4035266577971024, 0.15733133056784937),
+                    goal_rpy=(np.pi, 0.0, 1.2875596424957934),
+                    pushes=(Push(0.75, (35.414094101630944, -43.16292191937887, 21.97280387985183), 0.2),)),
+    "drag": RunSpec(scenario="reachable", duration=1.6, torque_limits="gen3", qp_torque_limits=True,
+                    goal_position=(-0.32836947121344506, -0.2664337183968184, 0.9747729734000583),
+                    goal_rpy=(np.pi, 0.0, 1.305792163243873),
+                    drags=(Drag(0.75, (-0.06505689811170787, -0.23793678684196193, 0.17074450349983641), 150.0, 0.3,
+                                1.0),)),
+    "panda": RunSpec(scenario="reachable", robot="panda", duration=1.25, torque_limits="panda", qp_torque_limits=True,
+                     joint_damping=2.0, goal_position=(-1.4813230874870185, -0.17703841663707484, 0.3642563989816545),
+                     goal_rpy=(np.pi, 0.0, -0.9143282590498183),
+                     pushes=(Push(0.75, (-55.92516608190538, -8.781340641347981, -19.881243805454172), 0.2),),
+                     drags=(Drag(0.75, (-0.19257402168048454, -0.07570811935583323, -0.21721769457713888), 150.0,
+                                 0.3, 1.0),)),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", PERIOD_CASES)
+def test_a_reference_jump_under_a_disturbance_creates_no_energy_over_its_period(case: str) -> None:
+    """Root cause: V̇ ≤ 0 at the sample is linear in u_r, and where its row met the reference's speed rows far away
+    (the reference outside its speed limits, the two nearly opposed) or under a strong external torque, u_r jumped
+    by 10³–10⁵ m/s² or rad/s² for one tick. Over that period x̃̇ followed the plant's acceleration, not the model's
+    the row had seen, and V rose by tens of joules that no port supplied (L 2.93, 0.42 and 0.50 × the energy in play
+    in these three runs). u_r now moves toward u*, where V̇'s gradient vanishes, by the share that keeps the period's
+    predicted created energy at zero (`period_share`): L ≤ 1 % of the energy in play, V̇ ≤ 0 on every step."""
+    s = execute(PERIOD_CASES[case])
+    assert s["max_passivity_margin_rel"] <= 1e-2 and s["steps_vdot_positive"] == 0
+    assert not s["diverged"] and s["qp_failures"] == 0 and s["saturated_steps"] == 0
 
 
 def test_within_the_motors_tau_never_leaves_their_box() -> None:
