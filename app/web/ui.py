@@ -108,7 +108,7 @@ def push_limit(session: Session) -> tuple[float, str]:
     limit = robot.max_push_within_motors_n
     return limit, (f"{hint}; at most {limit:g} N while the {robot.title}'s motor torque limits are on: beyond, its "
                    "motors cannot absorb a push in every direction and some runs pass 20 rad/s (docs/guarantees.md, "
-                   "with the Gen3's motor limits)")
+                   "the push the motors hold)")
 
 
 def clamp_goal(position: np.ndarray, wxyz: np.ndarray,

@@ -3,7 +3,8 @@
 The MJCF is the one model MuJoCo and pinocchio both load: links, inertias, joint ranges (every joint with a
 finite range gets barrier rows) and the motors' torque limits (each `<motor>`'s `forcerange`). `robot.toml`
 adds the tool site, q₀, the recovery posture, the scenarios' goals and three figures for the page (the rated
-payload, the largest μ and the largest push shown safe within the motors' torque limits). See `assets/gen3/robot.toml` for the fields.
+payload, the largest μ and the largest push shown safe within the motors' torque limits). See
+`assets/gen3/robot.toml` for the fields.
 
 `load_robot("gen3")` reads `assets/gen3/`; `load_robot("path/to/folder")` (or the path of an MJCF file with
 `robot.toml` beside it) reads a user's own arm. What the code cannot handle is refused with one line saying
